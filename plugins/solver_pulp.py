@@ -1,7 +1,7 @@
 """The default IQP solver: the IQP linearised to an integer linear program, solved through PuLP.
 
 Two linearisations of ``F(x) = c.x + sum_{p, p'} q[p, p'] x_p x_p'`` (ordered pairs ``p, p'``
-of allowed assignments, ``q >= 0``, see :func:`hiercorr.plugins.solver_simple.pair_cost_tensor`):
+of allowed assignments, ``q >= 0``, see :meth:`hiercorr.iqp.IQPProblem.pair_tensor`):
 
 ``glover`` (compact, Glover 1975)
     One continuous ``z_p >= 0`` per assignment standing for ``x_p s_p(x) - L_p x_p`` with
@@ -38,7 +38,7 @@ from hiercorr.hookspecs import hookimpl
 from hiercorr.iqp import IQPProblem, IQPSolution
 from hiercorr.params import check_choice, check_float, check_int
 
-from .solver_simple import ENUMERATION_LIMIT, enumerate_optimum, linear_assignment, pair_cost_tensor
+from .solver_simple import ENUMERATION_LIMIT, enumerate_optimum, linear_assignment
 
 __all__ = ["PulpSolver", "glover_bounds", "build_glover", "build_rlt1", "highs_available"]
 
@@ -291,11 +291,11 @@ class PulpSolver:
         n, m = problem.shape
         allowed = problem.allowed
         warm = linear_assignment(problem.linear, allowed)  # raises if infeasible
-        if n == 1 or problem.alpha == 0.0:
+        if not problem.has_quadratic:
             return IQPSolution(assignment=warm, objective=problem.objective(warm), status="optimal",
                                solver=self.name, seconds=time.perf_counter() - start,
                                message="no quadratic term: linear assignment is exact")
-        q = pair_cost_tensor(problem.dist_a, problem.dist_b, problem.alpha)
+        q = problem.pair_tensor()
         if math.perm(m, n) <= self.enumerate_below:
             best, _ = enumerate_optimum(problem.linear, q, allowed)
             return IQPSolution(assignment=best, objective=problem.objective(best), status="optimal",

@@ -277,11 +277,11 @@ class ExactSolver:
         allowed = problem.allowed
         message = ""
         proven = True
-        if n == 1 or problem.alpha == 0.0:
+        if not problem.has_quadratic:
             x = linear_assignment(problem.linear, allowed)
             message = "no quadratic term: linear assignment is exact"
         else:
-            q = pair_cost_tensor(problem.dist_a, problem.dist_b, problem.alpha)
+            q = problem.pair_tensor()
             if math.perm(m, n) <= ENUMERATION_LIMIT:
                 x, _ = enumerate_optimum(problem.linear, q, allowed)
                 message = f"enumerated {math.perm(m, n)} assignments"

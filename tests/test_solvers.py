@@ -202,3 +202,57 @@ def test_pulp_presolve_enumerates_small_problems_exactly() -> None:
     big = random_iqp(6, 7, seed=3)  # 5040 assignments: goes to the ILP
     sol = PulpSolver().solve(big)
     assert "presolve" not in sol.message
+
+
+def _oriented_problem(seed: int = 3) -> IQPProblem:
+    rng = np.random.default_rng(seed)
+    n, m, r = 4, 5, 2
+    pa, pb = rng.normal(size=(n, 3)), rng.normal(size=(m, 3))
+    da = np.linalg.norm(pa[:, None] - pa[None], axis=-1)
+    db = np.linalg.norm(pb[:, None] - pb[None], axis=-1)
+    oa = rng.normal(size=(r, n, n))
+    ob = rng.normal(size=(r, m, m))
+    oa, ob = oa - oa.transpose(0, 2, 1), ob - ob.transpose(0, 2, 1)  # antisymmetric channels
+    return IQPProblem(linear=rng.random((n, m)), dist_a=da, dist_b=db, alpha=0.3,
+                      orient_a=oa, orient_b=ob, orient_weight=0.7)
+
+
+def test_orientation_term_in_pair_weights_and_objective() -> None:
+    p = _oriented_problem()
+    q = p.pair_tensor()
+    n, m = p.shape
+    for i, j, i2, j2 in [(0, 1, 2, 3), (1, 0, 3, 4), (2, 2, 0, 1)]:
+        want = 0.3 * abs(p.dist_a[i, i2] - p.dist_b[j, j2]) + 0.7 * np.mean(
+            np.abs(p.orient_a[:, i, i2] - p.orient_b[:, j, j2]))
+        assert q[i, j, i2, j2] == pytest.approx(want)
+        assert p.pair_cost(i, j, i2, j2) == pytest.approx(want)
+    assert np.all(q[np.arange(n), :, np.arange(n), :] == 0)
+    x = np.array([0, 2, 4, 1])
+    lin = p.linear[np.arange(n), x].sum()
+    quad = sum(q[i, x[i], k, x[k]] for i in range(n) for k in range(n) if i != k)
+    assert p.objective(x) == pytest.approx(lin + quad)
+    flat = IQPProblem(linear=p.linear, dist_a=p.dist_a, dist_b=p.dist_b, alpha=0.3)
+    assert p.objective(x) > flat.objective(x)  # the channels differ, so the term adds cost
+
+
+def test_orientation_channels_validated() -> None:
+    p = _oriented_problem()
+    with pytest.raises(SolverError, match="together"):
+        IQPProblem(linear=p.linear, dist_a=p.dist_a, dist_b=p.dist_b, alpha=0.3, orient_a=p.orient_a)
+    with pytest.raises(SolverError, match="orient_a"):
+        IQPProblem(linear=p.linear, dist_a=p.dist_a, dist_b=p.dist_b, alpha=0.3,
+                   orient_a=p.orient_a[:, :2, :2], orient_b=p.orient_b)
+    with pytest.raises(SolverError, match="orient_weight"):
+        IQPProblem(linear=p.linear, dist_a=p.dist_a, dist_b=p.dist_b, alpha=0.3,
+                   orient_a=p.orient_a, orient_b=p.orient_b, orient_weight=-1.0)
+
+
+@pytest.mark.parametrize("solver", ["exact", "pulp"])
+def test_solvers_optimise_the_orientation_term(solver: str) -> None:
+    from hiercorr.conformance import brute_force_optimum
+    from hiercorr.registry import make_registry
+
+    p = _oriented_problem(5)
+    want, value = brute_force_optimum(p)
+    got = make_registry().create("iqp_solver", solver, {}).solve(p)
+    assert got.objective == pytest.approx(value)

@@ -69,7 +69,7 @@ def brute_force_optimum(problem: IQPProblem) -> tuple[NDArray[np.int64], float]:
             continue
         value = sum(problem.linear[i, j] for i, j in enumerate(perm))
         for (i, j), (i2, j2) in itertools.permutations(enumerate(perm), 2):
-            value += problem.alpha * abs(problem.dist_a[i, i2] - problem.dist_b[j, j2])
+            value += problem.pair_cost(i, j, i2, j2)
         if value < best_value:
             best, best_value = perm, value
     if best is None:

@@ -5,9 +5,17 @@ every row has exactly one 1 and every column at most one (Eq. 12 as NOTES.md rea
 only allowed pairs are used. The objective is
 
     F(x) = sum_ij linear[i, j] x_ij
-         + alpha * sum_{i != i', j != j'} |dist_a[i, i'] - dist_b[j, j']| x_ij x_i'j'
+         + sum_{i != i', j != j'} w(i, j, i', j') x_ij x_i'j'
 
-with the quadratic sum over ordered pairs of distinct assignments, as printed in the paper.
+    w(i, j, i', j') = alpha * |dist_a[i, i'] - dist_b[j, j']|
+                    + orient_weight * mean_r |orient_a[r, i, i'] - orient_b[r, j, j']|
+
+with the quadratic sum over ordered pairs of distinct assignments, as printed in the paper. The
+second term (hiercorr's, not the paper's; 0 unless orientation channels are given) compares
+signed orientations: ``orient_a[r, i, i']`` is the orientation of the pair (i, i') seen from the
+r-th reference point of the row shape, a quantity an isometry keeps and a reflection flips. Every
+solver reads the quadratic weights through :meth:`IQPProblem.pair_weights` (or
+:meth:`IQPProblem.pair_tensor`), so new terms reach every solver at once.
 """
 
 from __future__ import annotations
@@ -45,6 +53,13 @@ class IQPProblem:
     allowed : (n, m) array_like of bool, optional
         Pairs a solver may use (candidate pruning); all pairs when omitted. Every row must
         allow at least one column.
+    orient_a : (r, n, n) array_like of float, optional
+        Signed orientations among the row elements, one channel per reference point
+        (antisymmetric in the last two axes); None for no orientation term.
+    orient_b : (r, m, m) array_like of float, optional
+        The same among the column elements, channel for channel.
+    orient_weight : float
+        Weight of the orientation term, >= 0 (0: the paper's IQP).
 
     Raises
     ------
@@ -57,6 +72,9 @@ class IQPProblem:
     dist_b: NDArray[np.float64]
     alpha: float
     allowed: NDArray[np.bool_] | None = None
+    orient_a: NDArray[np.float64] | None = None
+    orient_b: NDArray[np.float64] | None = None
+    orient_weight: float = 0.0
 
     def __post_init__(self) -> None:
         c = np.asarray(self.linear, dtype=np.float64)
@@ -89,15 +107,71 @@ class IQPProblem:
         set_frozen(self, "dist_b", readonly(b))
         set_frozen(self, "alpha", float(self.alpha))
         set_frozen(self, "allowed", readonly(mask))
+        if (self.orient_a is None) != (self.orient_b is None):
+            raise SolverError("orient_a and orient_b must be given together, got only one of them")
+        if not (np.isfinite(self.orient_weight) and self.orient_weight >= 0):
+            raise SolverError(f"orient_weight must be a finite number >= 0, got {self.orient_weight!r}")
+        set_frozen(self, "orient_weight", float(self.orient_weight))
+        if self.orient_a is not None:
+            oa = np.asarray(self.orient_a, dtype=np.float64)
+            ob = np.asarray(self.orient_b, dtype=np.float64)
+            if oa.ndim != 3 or oa.shape[1:] != (n, n) or ob.shape != (oa.shape[0], m, m):
+                raise SolverError(
+                    f"expected orient_a (r, {n}, {n}) and orient_b (r, {m}, {m}) with the same r, "
+                    f"got {oa.shape} and {ob.shape}"
+                )
+            if not (np.all(np.isfinite(oa)) and np.all(np.isfinite(ob))):
+                raise SolverError("IQP orientation channels must be finite, got NaN or infinity")
+            set_frozen(self, "orient_a", readonly(oa))
+            set_frozen(self, "orient_b", readonly(ob))
 
     @property
     def shape(self) -> tuple[int, int]:
         """``(n, m)``."""
         return self.linear.shape  # type: ignore[return-value]
 
+    @property
+    def has_quadratic(self) -> bool:
+        """True when some quadratic weight can be nonzero (more than one row and a positive
+        ``alpha`` or orientation term)."""
+        orient = self.orient_a is not None and self.orient_weight > 0 and self.orient_a.shape[0] > 0
+        return self.shape[0] > 1 and (self.alpha > 0 or orient)
+
+    def pair_weights(self, rows: ArrayLike, cols: ArrayLike) -> NDArray[np.float64]:
+        """The quadratic weights among a list of assignments.
+
+        Parameters
+        ----------
+        rows, cols : (p,) array_like of int
+            Assignment ``k`` is (rows[k], cols[k]).
+
+        Returns
+        -------
+        (p, p) float64
+            ``w[k, l]`` of the module docstring for assignments k and l; 0 where they share a
+            row or a column (they are never both chosen). Symmetric and nonnegative.
+        """
+        r = np.asarray(rows, dtype=np.int64).reshape(-1)
+        c = np.asarray(cols, dtype=np.int64).reshape(-1)
+        w = self.alpha * np.abs(self.dist_a[np.ix_(r, r)] - self.dist_b[np.ix_(c, c)])
+        if self.orient_a is not None and self.orient_weight > 0 and self.orient_a.shape[0] > 0:
+            acc = np.zeros_like(w)
+            for oa, ob in zip(self.orient_a, self.orient_b):  # type: ignore[arg-type]
+                acc += np.abs(oa[np.ix_(r, r)] - ob[np.ix_(c, c)])
+            w += self.orient_weight * acc / self.orient_a.shape[0]
+        w[(r[:, None] == r[None, :]) | (c[:, None] == c[None, :])] = 0.0
+        return w
+
+    def pair_tensor(self) -> NDArray[np.float64]:
+        """Every quadratic weight, ``q[i, j, i2, j2]`` of shape (n, m, n, m) (0 where
+        ``i == i2`` or ``j == j2``): :meth:`pair_weights` over all n m assignments."""
+        n, m = self.shape
+        ii, jj = np.divmod(np.arange(n * m), m)
+        return self.pair_weights(ii, jj).reshape(n, m, n, m)
+
     def pair_cost(self, i: int, j: int, i2: int, j2: int) -> float:
-        """alpha * |dist_a[i, i2] - dist_b[j, j2]|: the quadratic weight of one ordered pair."""
-        return self.alpha * abs(self.dist_a[i, i2] - self.dist_b[j, j2])
+        """The quadratic weight of one ordered pair of assignments (i, j), (i2, j2)."""
+        return float(self.pair_weights([i, i2], [j, j2])[0, 1])
 
     def objective(self, assignment: ArrayLike) -> float:
         """F(x) for ``assignment`` (column of each row; -1 for an unassigned row).
@@ -114,11 +188,9 @@ class IQPProblem:
         rows = np.flatnonzero(x >= 0)
         cols = x[rows]
         lin = float(self.linear[rows, cols].sum())
-        if rows.size < 2 or self.alpha == 0:
+        if rows.size < 2 or not self.has_quadratic:
             return lin
-        q = np.abs(self.dist_a[np.ix_(rows, rows)] - self.dist_b[np.ix_(cols, cols)])
-        np.fill_diagonal(q, 0.0)
-        return lin + self.alpha * float(q.sum())
+        return lin + float(self.pair_weights(rows, cols).sum())
 
     def is_feasible(self, assignment: ArrayLike) -> bool:
         """True if every row is assigned once to an allowed, distinct column."""
