@@ -146,10 +146,21 @@ def test_deterministic_and_input_untouched() -> None:
     assert [x.tolist() for x in a] == [x.tolist() for x in b]
 
 
-def test_drop_each_pass_option_runs() -> None:
-    d, lab = groups([(0, 0), (3, 0)], [20, 15], spread=0.1)
-    clusters = AdaptiveMedoid(drop_each_pass=True).cluster(d, 1.0)
-    assert len(clusters) == 2
+def test_drop_each_pass_changes_the_clusters() -> None:
+    # a small group beside a large one: kept between passes (the default), its medoid pulls in a
+    # point of the large group that is then lost with it at the end; dropped after every pass, the
+    # large group keeps all its points. (seed 26: the first seed where the two differ)
+    rng = np.random.default_rng(26)
+    pts = np.concatenate([rng.normal((0, 0), 0.1, (20, 2)), rng.normal((0.6, 0.15), 0.05, (3, 2)),
+                          rng.normal((3, 0), 0.1, (15, 2))])
+    d = pairwise(pts)
+    each = AdaptiveMedoid(drop_each_pass=True).cluster(d, 1.0)
+    end = AdaptiveMedoid(drop_each_pass=False).cluster(d, 1.0)
+    check_output(each, d.shape[0])
+    check_output(end, d.shape[0])
+    assert as_partition(each) != as_partition(end)
+    assert as_partition(each) == {frozenset(range(20)), frozenset(range(23, 38))}
+    assert sorted(c.size for c in end) == [15, 19]
 
 
 def test_empty_input() -> None:

@@ -101,15 +101,25 @@ def test_match_accepts_meshes_paths_and_prepared(pipe, demo, prepared, tmp_path)
     json.dumps(r1.config)  # the resolved config is plain data
 
 
-def test_cache_reuses_and_rebuilds(demo, tmp_path):
+def test_cache_reuses_and_rebuilds(demo, tmp_path, monkeypatch):
     pipe = Pipeline(FAST, cache_dir=tmp_path)
+    built = []
+    real = Pipeline._prepare_mesh
+
+    def counting(self, mesh):  # type: ignore[no-untyped-def]
+        built.append(mesh.n_vertices)
+        return real(self, mesh)
+
+    monkeypatch.setattr(Pipeline, "_prepare_mesh", counting)
     first = pipe.prepare(demo.target)
     files = list(tmp_path.glob("*.npz"))
-    assert len(files) == 1
+    assert len(files) == 1 and len(built) == 1
     second = pipe.prepare(demo.target)
+    assert len(built) == 1, "a cache hit must not prepare the shape again"
     assert np.array_equal(first.keypoints.indices, second.keypoints.indices)
     files[0].write_bytes(b"garbage")  # a corrupt entry is rebuilt, not trusted
     third = pipe.prepare(demo.target)
+    assert len(built) == 2, "a corrupt entry must be rebuilt"
     assert np.array_equal(first.keypoints.indices, third.keypoints.indices)
     assert PreparedShape.load(files[0]).n_detected == first.n_detected
 
