@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hiercorr.hookspecs import HOOK_KINDS
+from hiercorr.hookspecs import KINDS
 from hiercorr.registry import make_registry
 
 OUT = Path(__file__).resolve().parent / "plugins.md"
@@ -23,7 +23,9 @@ def render() -> str:
              "Generated from the plugins' own metadata by `docs/gen_plugin_reference.py`;",
              "`hiercorr plugins --verbose` prints the same, including installed third-party plugins.", ""]
     for kind in reg.kinds:
-        lines += [f"## {kind} (hook `{HOOK_KINDS[kind]}`)", ""]
+        spec = KINDS[kind]
+        lines += [f"## {kind} (hook `{spec.hook}`)", "",
+                  f"Instances follow `hiercorr.protocols.{spec.protocol.__name__}`: `{spec.contract}`", ""]
         for name in reg.available(kind):
             info = reg.get(kind, name)
             lines += [f"### `{name}`", "", info.summary, ""]

@@ -14,7 +14,7 @@ from typing import Any, Callable, ClassVar, Iterator, Sequence
 
 from hiercorr.errors import PluginError
 from hiercorr.hookspecs import hookimpl
-from hiercorr.params import check_int
+from hiercorr.params import check_int, check_str
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +73,7 @@ class DaskExecutor:
     retries: int = 3
 
     def __post_init__(self) -> None:
+        check_str(self.name, "scheduler", self.scheduler)
         check_int(self.name, "n_workers", self.n_workers, low=1)
         check_int(self.name, "threads_per_worker", self.threads_per_worker, low=1)
         check_int(self.name, "retries", self.retries, low=0)

@@ -46,7 +46,7 @@ class OnePlugin:
 class SameNamePlugin:
     @hookimpl
     def hiercorr_register_keypoint_detectors(self, register):
-        register(type("Other", (), {"name": "first_vertices"}))
+        register(type("Other", (), {"name": "first_vertices", "detect": lambda self, mesh: None}))
 
 
 class MisspeltPlugin:
@@ -137,6 +137,56 @@ def test_disable_by_environment(monkeypatch):
     reg = make_registry(entry_points=False)
     assert "iss" not in reg.available("keypoint_detector")
     assert "game" not in reg.available("iqp_solver")
+
+
+def test_registering_a_class_without_its_method_is_an_error():
+    @dataclass(frozen=True, kw_only=True)
+    class NoDetect:
+        """Has a name but no detect method."""
+
+        name: ClassVar[str] = "no_detect"
+
+    class Plugin:
+        @hookimpl
+        def hiercorr_register_keypoint_detectors(self, register):
+            register(NoDetect)
+
+    with pytest.raises(PluginError, match="no method 'detect'"):
+        only(Plugin())
+
+
+@pytest.mark.parametrize("name", ["iss", "keypoint_detector:iss", "hiercorr.plugins.iss"])
+def test_disable_by_plugin_name_or_source(name):
+    reg = make_registry(entry_points=False, blocked=[name])
+    assert "iss" not in reg.available("keypoint_detector")
+    assert "harris3d" in reg.available("keypoint_detector")
+    assert "hks" in reg.available("descriptor")
+
+
+@pytest.mark.parametrize("name", ["isss", "hiercorr.plugins.isss", "keypoint_detector:hks"])
+def test_disabling_an_unknown_name_fails_loudly(name):
+    with pytest.raises(ConfigError, match="cannot disable"):
+        make_registry(entry_points=False, blocked=[name])
+
+
+def test_disable_by_name_in_the_environment(monkeypatch):
+    monkeypatch.setenv(DISABLE_ENV, "iss,game")
+    reg = make_registry(entry_points=False)
+    assert "iss" not in reg.available("keypoint_detector")
+    assert "game" not in reg.available("iqp_solver")
+
+
+def test_pipeline_config_disable_applies_to_a_given_registry():
+    from hiercorr import Pipeline
+
+    reg = make_registry(entry_points=False)
+    pipe = Pipeline({"plugins": {"disable": ["iss"]}}, registry=reg)
+    assert "iss" not in pipe.registry.available("keypoint_detector")
+    assert "iss" in reg.available("keypoint_detector")  # the caller's registry is unchanged
+    with pytest.raises(UnknownPluginError, match="iss"):
+        Pipeline({"plugins": {"disable": ["iss"]}, "keypoints": "iss"}, registry=reg)
+    with pytest.raises(ConfigError, match="cannot disable"):
+        Pipeline({"plugins": {"disable": ["no_such_plugin"]}})
 
 
 def test_managers_share_no_state():

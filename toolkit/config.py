@@ -76,7 +76,7 @@ CORE_DEFAULTS: dict[str, dict[str, Any]] = {
 10,000). ``n_eigenpairs``: Laplace-Beltrami eigenpairs for HKS/WKS. ``density.cutoff``: the
 density filter's cut-off (Eq. 1), a number or ``"auto"`` (the rule of
 :func:`hiercorr.density.density_cutoff`). ``leaf_area``: a node whose patch is smaller than
-this fraction of the shape is a leaf (Algorithm 1, line 3). ``plugins.disable``: plugin module
+this fraction of the shape is a leaf (Algorithm 1, line 3). ``plugins.disable``: plugin names (``"iss"``), kind-qualified names or plugin module
 or entry-point names to leave out."""
 
 PREPARE_SECTIONS: tuple[str, ...] = (

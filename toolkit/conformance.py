@@ -31,6 +31,13 @@ __all__ = [
     "check_iqp_solver",
     "check_iqp_solver_timeout",
     "DEFAULT_SIZES",
+    "check_plugin",
+    "check_keypoint_detector",
+    "check_descriptor",
+    "check_geodesic_solver",
+    "check_clusterer",
+    "check_executor",
+    "conformance_mesh",
 ]
 
 DEFAULT_SIZES: tuple[tuple[int, int], ...] = ((1, 1), (1, 4), (2, 2), (3, 3), (3, 5), (4, 4), (4, 6), (5, 5))
@@ -271,3 +278,143 @@ def check_plugin_class(cls: type) -> None:
         except Exception as exc:
             _fail(f"{label}({p.name}=object()) raised {type(exc).__name__}: {exc}; expected ConfigError")
         _fail(f"{label}({p.name}=object()) was accepted; expected ConfigError for a bad value")
+
+
+# -- every plugin kind ------------------------------------------------------------------------------
+def _square(x: Any) -> Any:
+    """A module-level task for :func:`check_executor` (executors pickle their functions)."""
+    return x * x
+
+
+def conformance_mesh() -> Any:
+    """A small closed test surface with some relief (an ellipsoid with bumps, ~640 vertices),
+    for the behaviour checks of detectors, descriptors and distance solvers."""
+    from .mesh import Mesh
+
+    t = (1 + 5 ** 0.5) / 2
+    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
+                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
+    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
+                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    for _ in range(3):
+        edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        uniq, inv = np.unique(edges, axis=0, return_inverse=True)
+        mid = v[uniq].mean(axis=1)
+        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+        m = inv.reshape(3, -1).T + len(v)
+        v = np.vstack([v, mid])
+        a, b, c = f[:, 0], f[:, 1], f[:, 2]
+        f = np.vstack([np.column_stack([a, m[:, 0], m[:, 2]]), np.column_stack([b, m[:, 1], m[:, 0]]),
+                       np.column_stack([c, m[:, 2], m[:, 1]]), m])
+    bumps = 1 + 0.15 * np.sin(3 * v[:, 0]) * np.cos(2 * v[:, 1]) + 0.1 * v[:, 2] ** 3
+    return Mesh(v * bumps[:, None] * np.array([1.6, 1.0, 0.8]), f)
+
+
+def check_keypoint_detector(detector: Any) -> None:
+    """A detector returns distinct, in-range vertex ids of the test surface."""
+    mesh = conformance_mesh()
+    kp = detector.detect(mesh)
+    idx = np.asarray(getattr(kp, "indices", None))
+    if idx.ndim != 1 or idx.size == 0 or not np.issubdtype(idx.dtype, np.integer):
+        _fail(f"{type(detector).__name__}.detect must return Keypoints with a non-empty (k,) int array, got {idx!r}")
+    if idx.min() < 0 or idx.max() >= mesh.n_vertices or np.unique(idx).size != idx.size:
+        _fail(f"{type(detector).__name__}.detect returned ids outside [0, {mesh.n_vertices}) or repeated ids")
+
+
+def check_descriptor(descriptor: Any) -> None:
+    """A descriptor gives one finite row per requested point, rows of equal length."""
+    from .spectral import eigenpairs
+
+    mesh = conformance_mesh()
+    spectrum = eigenpairs(mesh.vertices, mesh.faces, 20)
+    points = np.array([0, 7, 100, 300], dtype=np.int64)
+    values = np.asarray(getattr(descriptor.compute(spectrum, points), "values", None), dtype=float)
+    if values.ndim != 2 or values.shape[0] != points.size or values.shape[1] == 0:
+        _fail(f"{type(descriptor).__name__}.compute must give ({points.size}, d) values, got shape {values.shape}")
+    if not np.all(np.isfinite(values)):
+        _fail(f"{type(descriptor).__name__}.compute gave values that are not finite")
+
+
+def check_geodesic_solver(solver: Any) -> None:
+    """Distances from two sources: shape (2, n), finite, >= 0, 0 at the source, nearly symmetric."""
+    mesh = conformance_mesh()
+    src = np.array([0, 200], dtype=np.int64)
+    d = np.asarray(solver.distances(mesh, src), dtype=float)
+    label = type(solver).__name__
+    if d.shape != (2, mesh.n_vertices):
+        _fail(f"{label}.distances must return (2, {mesh.n_vertices}), got {d.shape}")
+    if not np.all(np.isfinite(d)) or d.min() < -1e-9:
+        _fail(f"{label}.distances gave values that are negative or not finite")
+    if np.abs(d[[0, 1], src]).max() > 1e-6 * max(d.max(), 1.0) + 1e-9:
+        _fail(f"{label}.distances is not 0 at its sources: {d[[0, 1], src]}")
+    if abs(d[0, src[1]] - d[1, src[0]]) > 0.1 * max(d[0, src[1]], 1e-12):
+        _fail(f"{label}.distances is not symmetric within 10%: {d[0, src[1]]} vs {d[1, src[0]]}")
+
+
+def check_clusterer(clusterer: Any) -> None:
+    """Clusters of two well-separated groups are disjoint in-range index arrays."""
+    rng = np.random.default_rng(0)
+    pts = np.concatenate([rng.normal(0, 0.05, (15, 2)), rng.normal((2, 0), 0.05, (15, 2))])
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    clusters = clusterer.cluster(d, 1.0)
+    seen: set[int] = set()
+    for c in clusters:
+        c = np.asarray(c)
+        if c.ndim != 1 or (c.size and (c.min() < 0 or c.max() >= d.shape[0])):
+            _fail(f"{type(clusterer).__name__}.cluster returned a cluster outside [0, {d.shape[0]}): {c!r}")
+        if seen & set(c.tolist()):
+            _fail(f"{type(clusterer).__name__}.cluster returned overlapping clusters")
+        seen |= set(c.tolist())
+
+
+def check_executor(executor: Any) -> None:
+    """Every item comes back once, with its index and the function's result."""
+    items = list(range(6))
+    got = dict(executor.map_unordered(_square, items))
+    if got != {i: i * i for i in items}:
+        _fail(f"{type(executor).__name__}.map_unordered must yield (index, func(item)) once per item, got {got!r}")
+
+
+_BEHAVIOUR: dict[str, Callable[[Any], None]] = {
+    "keypoint_detector": check_keypoint_detector,
+    "descriptor": check_descriptor,
+    "geodesic_solver": check_geodesic_solver,
+    "clusterer": check_clusterer,
+    "iqp_solver": check_iqp_solver,
+    "executor": check_executor,
+}
+"""Behaviour checks by kind; kinds without one (matcher: it needs prepared shapes, covered by
+the end-to-end tests) get the class and protocol checks only."""
+
+
+def check_plugin(kind: str, cls: type, *, behaviour: bool = True) -> None:
+    """Every check for a plugin class of ``kind``: :func:`check_plugin_class`, the kind's
+    protocol (:data:`hiercorr.hookspecs.KINDS`) on a default instance, and, with ``behaviour``,
+    the kind's behaviour check on small generated inputs.
+
+    Parameters
+    ----------
+    kind : str
+        A plugin kind, e.g. ``"keypoint_detector"``.
+    cls : type
+        The plugin class.
+    behaviour : bool
+        Also run it (executors start their workers; detectors run on a ~640-vertex surface).
+
+    Raises
+    ------
+    ConformanceError
+    """
+    from .hookspecs import KINDS
+
+    if kind not in KINDS:
+        _fail(f"unknown plugin kind {kind!r}; kinds: {sorted(KINDS)}")
+    check_plugin_class(cls)
+    instance = cls()
+    spec = KINDS[kind]
+    if not isinstance(instance, spec.protocol):
+        _fail(f"{cls.__name__} does not follow {spec.protocol.__name__}: it needs {spec.contract}")
+    if behaviour and kind in _BEHAVIOUR:
+        _BEHAVIOUR[kind](instance)

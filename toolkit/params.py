@@ -7,7 +7,7 @@ from typing import Any, Iterable
 
 from .errors import ConfigError
 
-__all__ = ["check_int", "check_float", "check_choice", "check_bool"]
+__all__ = ["check_int", "check_float", "check_choice", "check_bool", "check_str"]
 
 
 def _interval(low: float | None, high: float | None, closed: str) -> str:
@@ -68,4 +68,11 @@ def check_bool(owner: str, name: str, value: Any) -> bool:
     """Return ``value`` if it is a bool, else raise :class:`ConfigError`."""
     if not isinstance(value, bool):
         raise ConfigError(f"The {name!r} parameter of {owner} must be a bool. Got {value!r} instead.")
+    return value
+
+
+def check_str(owner: str, name: str, value: Any) -> str:
+    """Return ``value`` if it is a str, else raise :class:`ConfigError`."""
+    if not isinstance(value, str):
+        raise ConfigError(f"The {name!r} parameter of {owner} must be a str. Got {value!r} instead.")
     return value

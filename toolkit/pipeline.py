@@ -22,7 +22,7 @@ import numpy as np
 
 from . import __version__
 from .config import PLUGIN_STAGES, config_digest, load_config, resolve_config, stage_params
-from .errors import HiercorrError, PreparedShapeError, TooFewKeypointsError
+from .errors import ConfigError, HiercorrError, PreparedShapeError, TooFewKeypointsError
 from .mesh import Mesh
 from .prepared import PreparedShape
 from .registry import Registry, make_registry
@@ -91,9 +91,14 @@ class Pipeline:
     def __init__(self, config: Mapping[str, Any] | str | os.PathLike[str] | None = None, *,
                  registry: Registry | None = None, cache_dir: str | os.PathLike[str] | None = None) -> None:
         raw = load_config(config)
+        section = raw.get("plugins", {})
+        disable = section.get("disable", []) if isinstance(section, Mapping) else []
+        if not isinstance(disable, list) or not all(isinstance(d, str) for d in disable):
+            raise ConfigError(f"[plugins] disable must be a list of plugin names, got {disable!r}")
         if registry is None:
-            disable = raw.get("plugins", {}).get("disable", []) if isinstance(raw.get("plugins"), Mapping) else []
-            registry = make_registry(blocked=disable if isinstance(disable, list) else [])
+            registry = make_registry(blocked=disable)
+        elif disable:  # a registry given by the caller honours the config's disable list too
+            registry = registry.without(disable)
         self.registry = registry
         self.config: dict[str, Any] = resolve_config(raw, registry)
         self.prepare_digest = config_digest(self.config)

@@ -49,8 +49,8 @@ BUILTIN_MODULES: tuple[str, ...] = (
 """Modules of :mod:`hiercorr.plugins` registered by every manager (unless blocked)."""
 
 DISABLE_ENV = "HIERCORR_DISABLE_PLUGINS"
-"""Environment variable: comma-separated plugin module names (built-in module paths or
-entry-point names) to leave out."""
+"""Environment variable: comma-separated plugin names (``iss``, ``keypoint_detector:iss``) or
+plugin sources (built-in module paths, entry-point names) to leave out."""
 
 
 @dataclass(frozen=True)
@@ -142,6 +142,10 @@ def _numpydoc_params(doc: str) -> dict[str, str]:
     return out
 
 
+def _is_entry_point(name: str) -> bool:
+    return any(ep.name == name for ep in metadata.entry_points(group=hookspecs.PROJECT))
+
+
 def _disabled_from_env() -> set[str]:
     raw = os.environ.get(DISABLE_ENV, "")
     return {part.strip() for part in raw.split(",") if part.strip()}
@@ -175,7 +179,8 @@ def make_plugin_manager(entry_points: bool = True, blocked: Iterable[str] = (),
     """
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)
-    skip = set(blocked) | _disabled_from_env()
+    # only module and entry-point names block here; plugin names are left out by Registry.without
+    skip = {n for n in set(blocked) | _disabled_from_env() if "." in n or _is_entry_point(n)}
     for name in skip:
         pm.set_blocked(name)
     failures: list[tuple[str, str]] = []
@@ -247,9 +252,9 @@ class Registry:
     def __init__(self, pm: pluggy.PluginManager) -> None:
         self.plugin_manager = pm
         self.load_failures: list[tuple[str, str]] = list(getattr(pm, "hiercorr_load_failures", []))
-        self._plugins: dict[str, dict[str, PluginInfo]] = {k: {} for k in hookspecs.HOOK_KINDS}
-        for kind, hook_name in hookspecs.HOOK_KINDS.items():
-            hook = getattr(pm.hook, hook_name)
+        self._plugins: dict[str, dict[str, PluginInfo]] = {k: {} for k in hookspecs.KINDS}
+        for kind, spec in hookspecs.KINDS.items():
+            hook = getattr(pm.hook, spec.hook)
             for impl in hook.get_hookimpls():
                 origin = _plugin_origin(pm, impl.plugin)
                 impl.function(register=self._make_register(kind, origin))
@@ -261,6 +266,12 @@ class Registry:
                 raise PluginError(
                     f"{origin[0]} registered {cls!r} as a {kind}: expected a class with a "
                     "non-empty string class attribute 'name'"
+                )
+            method = hookspecs.KINDS[kind].method
+            if not callable(getattr(cls, method, None)):
+                raise PluginError(
+                    f"{origin[0]} registered {cls.__name__} as the {kind} {name!r}, but the class has no "
+                    f"method {method!r}; a {kind} must provide {hookspecs.KINDS[kind].contract}"
                 )
             existing = self._plugins[kind].get(name)
             if existing is not None:
@@ -306,6 +317,49 @@ class Registry:
         """Every registered plugin, by kind then name."""
         return [self._plugins[k][n] for k in self._plugins for n in sorted(self._plugins[k])]
 
+    def without(self, names: Iterable[str]) -> "Registry":
+        """This registry less some plugins.
+
+        Parameters
+        ----------
+        names : iterable of str
+            Each a plugin name (``"iss"``), a kind-qualified name (``"keypoint_detector:iss"``),
+            or the source a plugin came from (a module path such as ``"hiercorr.plugins.iss"``
+            or an entry-point name), which leaves out everything that source registered.
+
+        Returns
+        -------
+        Registry
+            A new registry; this one is unchanged.
+
+        Raises
+        ------
+        ConfigError
+            If a name matches no registered plugin and no source (a typo would otherwise
+            disable nothing, silently); the message lists what can be disabled.
+        """
+        names = [str(n) for n in names]
+        sources = {info.source for info in self.all()} | set(BUILTIN_MODULES)
+        unknown = [n for n in names if not any(self._matches(info, n) for info in self.all())
+                   and n not in sources and not _is_entry_point(n)]
+        if unknown:
+            known = sorted({info.name for info in self.all()})
+            raise ConfigError(
+                f"cannot disable {unknown}: no plugin or plugin source has that name; plugin names: "
+                f"{known}; sources: {sorted(sources)}"
+            )
+        out = Registry.__new__(Registry)
+        out.plugin_manager = self.plugin_manager
+        out.load_failures = list(self.load_failures)
+        out._plugins = {kind: {name: info for name, info in plugins.items()
+                               if not any(self._matches(info, n) for n in names)}
+                        for kind, plugins in self._plugins.items()}
+        return out
+
+    @staticmethod
+    def _matches(info: PluginInfo, name: str) -> bool:
+        return name in (info.name, f"{info.kind}:{info.name}", info.source)
+
     def _check_kind(self, kind: str) -> None:
         if kind not in self._plugins:
             raise ConfigError(f"unknown plugin kind {kind!r}; kinds: {list(self._plugins)}")
@@ -313,5 +367,23 @@ class Registry:
 
 def make_registry(entry_points: bool = True, blocked: Iterable[str] = (),
                   extra: Iterable[object] = ()) -> Registry:
-    """Shorthand for ``Registry(make_plugin_manager(entry_points, blocked, extra))``."""
-    return Registry(make_plugin_manager(entry_points=entry_points, blocked=blocked, extra=extra))
+    """The registry of every plugin, less those in ``blocked`` and ``$HIERCORR_DISABLE_PLUGINS``.
+
+    Parameters
+    ----------
+    entry_points, extra
+        As for :func:`make_plugin_manager`.
+    blocked : iterable of str
+        Plugin names (``"iss"``, ``"keypoint_detector:iss"``) or plugin sources (module paths,
+        entry-point names) to leave out; see :meth:`Registry.without`. Sources are not even
+        imported.
+
+    Raises
+    ------
+    ConfigError
+        If a name in ``blocked`` (or the environment variable) matches nothing.
+    """
+    names = list(blocked) + sorted(_disabled_from_env())
+    registry = Registry(make_plugin_manager(entry_points=entry_points, blocked=names, extra=extra))
+    by_name = [n for n in names if n not in set(BUILTIN_MODULES) and not _is_entry_point(n)]
+    return registry.without(by_name) if by_name else registry
