@@ -24,7 +24,9 @@ from typing import Callable, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hiercorr.errors import InvalidMeshError
+from hiercorr.errors import InvalidInputError
+from hiercorr.decomposition import cluster_medoid as medoid  # Eq. 6, one implementation in the core
+from hiercorr.validation import check_distance_matrix
 from hiercorr.hookspecs import Register, hookimpl
 from hiercorr.params import check_bool, check_choice, check_float, check_int
 
@@ -59,49 +61,18 @@ def check_distances(distances: ArrayLike, owner: str = "clusterer") -> NDArray[n
 
     Raises
     ------
-    InvalidMeshError
-        If the matrix is not square, not finite, negative somewhere or not symmetric.
+    InvalidInputError
+        If the matrix is not square, not finite, negative somewhere or not symmetric
+        (:func:`hiercorr.validation.check_distance_matrix`).
     """
-    try:
-        d = np.asarray(distances, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidMeshError(f"{owner}: distances must be numbers, got {exc}") from None
-    if d.ndim != 2 or d.shape[0] != d.shape[1]:
-        raise InvalidMeshError(f"{owner}: distances must be a square (k, k) matrix, got shape {d.shape}")
-    if not np.all(np.isfinite(d)):
-        raise InvalidMeshError(f"{owner}: distances must be finite, got NaN or infinity "
-                               "(are some keypoints on another connected component?)")
-    if d.size and d.min() < 0:
-        raise InvalidMeshError(f"{owner}: distances must be non-negative, got minimum {d.min():g}")
-    if d.size and not np.allclose(d, d.T, rtol=1e-6, atol=1e-9 * max(float(d.max()), 1.0)):
-        raise InvalidMeshError(f"{owner}: distances must be symmetric, got max |D - D^T| = "
-                               f"{np.abs(d - d.T).max():g}")
-    return d
+    return check_distance_matrix(distances, f"{owner}: distances")
 
 
 def _check_area_ratio(owner: str, area_ratio: float) -> float:
     ok = isinstance(area_ratio, (int, float, np.floating)) and not isinstance(area_ratio, bool)
     if not ok or not np.isfinite(area_ratio) or area_ratio <= 0:
-        raise InvalidMeshError(f"{owner}: area_ratio must be a finite float > 0, got {area_ratio!r}")
+        raise InvalidInputError(f"{owner}: area_ratio must be a finite float > 0, got {area_ratio!r}")
     return float(area_ratio)
-
-
-def medoid(distances: NDArray[np.float64], members: NDArray[np.int64]) -> int:
-    """The medoid of a cluster, Eq. 6: the member with the least sum of distances to the others.
-
-    Parameters
-    ----------
-    distances : (k, k) float64
-    members : (c,) int64, c >= 1
-        Indices into ``distances``. Ties go to the member listed first.
-
-    Returns
-    -------
-    int
-        An element of ``members``.
-    """
-    sub = distances[np.ix_(members, members)]
-    return int(members[int(np.argmin(sub.sum(axis=1)))])
 
 
 def _sort_clusters(clusters: list[NDArray[np.int64]], rank: NDArray[np.int64]) -> list[NDArray[np.int64]]:

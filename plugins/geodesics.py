@@ -26,7 +26,8 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 from numpy.typing import ArrayLike, NDArray
 
-from hiercorr.errors import HiercorrError, InvalidMeshError, PluginError
+from hiercorr.validation import check_vertex_indices
+from hiercorr.errors import InvalidMeshError, InvalidSourcesError, PluginError
 from hiercorr.hookspecs import hookimpl
 from hiercorr.mesh import Mesh
 from hiercorr.params import check_bool, check_float
@@ -69,23 +70,8 @@ def check_sources(sources: ArrayLike, n_vertices: int) -> NDArray[np.int64]:
     HiercorrError (ValueError)
         If ``sources`` is not a 1-d integer array or an index is outside ``[0, n_vertices)``.
     """
-    arr = np.asarray(sources)
-    if arr.ndim != 1:
-        raise InvalidSourcesError(f"sources must be a 1-d array of vertex indices, got shape {arr.shape}")
-    if arr.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    if arr.dtype.kind not in "iu":
-        raise InvalidSourcesError(f"sources must hold integer vertex indices, got dtype {arr.dtype}")
-    lo, hi = int(arr.min()), int(arr.max())
-    if lo < 0 or hi >= n_vertices:
-        raise InvalidSourcesError(
-            f"sources must be vertex indices in [0, {n_vertices - 1}], got values in [{lo}, {hi}]"
-        )
-    return arr.astype(np.int64, copy=True)
+    return check_vertex_indices(sources, n_vertices, "sources", error=InvalidSourcesError)
 
-
-class InvalidSourcesError(HiercorrError, ValueError):
-    """Source vertex indices that are not a 1-d integer array within the mesh (a ValueError)."""
 
 
 def _per_component(mesh: Mesh, sources: NDArray[np.int64], solve: _ComponentSolver) -> NDArray[np.float64]:

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hiercorr.hookspecs import hookimpl
-from hiercorr.iqp import IQPProblem, IQPSolution
+from hiercorr.iqp import IQPProblem, IQPSolution, candidate_mask
 from hiercorr.params import check_float, check_int
 
 from .solver_simple import linear_assignment
@@ -36,25 +36,10 @@ log = logging.getLogger(__name__)
 
 def candidate_strategies(linear: NDArray[np.float64], allowed: NDArray[np.bool_],
                          n_candidates: int) -> NDArray[np.bool_]:
-    """Allowed pairs, pruned to the ``n_candidates`` cheapest per row (0: no pruning).
-
-    Parameters
-    ----------
-    linear : (n, m) float64
-    allowed : (n, m) bool
-    n_candidates : int
-
-    Returns
-    -------
-    (n, m) bool
-    """
-    if n_candidates <= 0 or n_candidates >= linear.shape[1]:
-        return allowed.copy()
-    costs = np.where(allowed, linear, np.inf)
-    order = np.argsort(costs, axis=1, kind="stable")[:, :n_candidates]
-    keep = np.zeros_like(allowed)
-    np.put_along_axis(keep, order, True, axis=1)
-    return keep & allowed
+    """Allowed pairs, pruned to the ``n_candidates`` cheapest per row (0: no pruning), plus the
+    linear assignment's pairs so that every row keeps a distinct candidate
+    (:func:`hiercorr.iqp.candidate_mask`)."""
+    return candidate_mask(linear, n_candidates, allowed)
 
 
 def payoff_matrix(rows: NDArray[np.int64], cols: NDArray[np.int64], linear: NDArray[np.float64],

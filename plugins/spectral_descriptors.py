@@ -24,7 +24,8 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hiercorr.errors import HiercorrError
+from hiercorr.validation import check_vertex_indices
+from hiercorr.errors import DescriptorInputError
 from hiercorr.hookspecs import Register, hookimpl
 from hiercorr.params import check_bool, check_float, check_int
 from hiercorr.results import Descriptors, Spectrum
@@ -45,9 +46,6 @@ __all__ = [
 LN10_4 = 4.0 * math.log(10.0)
 """``4 ln 10``: Sun et al.'s time range is ``[4 ln 10 / lambda_max, 4 ln 10 / lambda_1]``."""
 
-
-class DescriptorInputError(HiercorrError, ValueError):
-    """A descriptor got points or a spectrum it cannot work with."""
 
 
 # -- the maths ------------------------------------------------------------------------------------
@@ -238,18 +236,8 @@ def _positive(evals: ArrayLike) -> NDArray[np.float64]:
 
 # -- shared plumbing ------------------------------------------------------------------------------
 def _check_points(spectrum: Spectrum, points: ArrayLike, owner: str) -> NDArray[np.int64]:
-    pts = np.asarray(points)
-    n = spectrum.eigenvectors.shape[0]
-    if pts.ndim != 1 or (pts.size and pts.dtype.kind not in "iu"):
-        raise DescriptorInputError(
-            f"{owner}: points must be a 1-d array of vertex indices, got dtype {pts.dtype} shape {pts.shape}"
-        )
-    pts = pts.astype(np.int64)
-    if pts.size and (pts.min() < 0 or pts.max() >= n):
-        raise DescriptorInputError(
-            f"{owner}: point indices must lie in [0, {n - 1}], got values in [{pts.min()}, {pts.max()}]"
-        )
-    return pts
+    return check_vertex_indices(points, spectrum.eigenvectors.shape[0], f"{owner}: points",
+                                error=DescriptorInputError)
 
 
 def _without_zero(spectrum: Spectrum, owner: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -7,7 +7,7 @@ import pluggy
 import pytest
 
 from hiercorr import hookspecs
-from hiercorr.errors import ConfigError, InvalidMeshError
+from hiercorr.errors import ConfigError, InvalidInputError
 from hiercorr.plugins import clustering
 from hiercorr.plugins.clustering import (
     AdaptiveMedoid,
@@ -220,7 +220,7 @@ def test_bad_parameters(cls: type, params: dict, match: str) -> None:
     (np.zeros((2, 2)), float("nan"), "area_ratio"),
 ])
 def test_bad_inputs(cls: type, d: np.ndarray, ratio: float, match: str) -> None:
-    with pytest.raises(InvalidMeshError, match=match):
+    with pytest.raises(InvalidInputError, match=match):
         cls().cluster(d, ratio)
 
 

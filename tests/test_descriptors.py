@@ -177,8 +177,8 @@ def test_shapes_scales_positivity(bumpy, cls: type) -> None:
 
 @pytest.mark.parametrize("cls", PLUGINS)
 @pytest.mark.parametrize("bad, match", [
-    (np.array([0, 642]), r"lie in \[0, 641\]"),
-    (np.array([-1]), r"lie in \[0, 641\]"),
+    (np.array([0, 642]), r"vertex indices in \[0, 641\]"),
+    (np.array([-1]), r"vertex indices in \[0, 641\]"),
     (np.array([0.0, 1.0]), "vertex indices"),
     (np.array([[0, 1]]), "1-d"),
 ])

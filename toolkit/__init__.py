@@ -9,17 +9,25 @@ __version__ = "0.1.0"
 
 from .errors import (
     ConfigError,
+    ConformanceError,
+    DescriptorInputError,
     DuplicatePluginError,
+    EvaluationError,
     HiercorrError,
     HiercorrWarning,
+    InvalidInputError,
     InvalidMeshError,
+    InvalidSourcesError,
+    ManifestError,
     MeshIOError,
     OutputExistsError,
     PluginError,
     PreparedShapeError,
     SolverError,
+    SpectralError,
     TooFewKeypointsError,
     UnknownPluginError,
+    UsageError,
 )
 from .hookspecs import hookimpl
 from .iqp import IQPProblem, IQPSolution
@@ -71,5 +79,13 @@ __all__ = [
     "SolverError",
     "PreparedShapeError",
     "OutputExistsError",
+    "InvalidInputError",
+    "InvalidSourcesError",
+    "DescriptorInputError",
+    "SpectralError",
+    "EvaluationError",
+    "ManifestError",
+    "ConformanceError",
+    "UsageError",
     "HiercorrWarning",
 ]

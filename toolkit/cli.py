@@ -18,15 +18,12 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from . import __version__
-from .errors import HiercorrError
+from .errors import HiercorrError, UsageError
 
 __all__ = ["main", "build_parser"]
 
 log = logging.getLogger("hiercorr")
 
-
-class _UsageError(HiercorrError):
-    """Bad command-line usage found after parsing."""
 
 
 def _setup_logging(verbosity: int) -> None:
@@ -69,7 +66,7 @@ def cmd_prepare(args: argparse.Namespace) -> int:
 
     out = Path(args.output)
     if out.suffix != ".npz":
-        raise _UsageError(f"the prepared shape is written as .npz, got {out.name!r}")
+        raise UsageError(f"the prepared shape is written as .npz, got {out.name!r}")
     check_writable(out, args.force)
     shape = _pipeline(args).prepare(args.mesh)
     shape.save(out)
@@ -107,7 +104,7 @@ def write_result(result, path: Path, *, force: bool, report=None) -> Path:
         if report is not None:
             doc["error"] = report_dict(report)
         return atomic_write_text(path, json.dumps(doc, indent=1, default=float), force=force)
-    raise _UsageError(f"the output must end in .csv or .json, got {path.name!r}")
+    raise UsageError(f"the output must end in .csv or .json, got {path.name!r}")
 
 
 def report_dict(report) -> dict[str, Any]:
@@ -143,7 +140,7 @@ def read_result(path: Path) -> tuple[np.ndarray, np.ndarray]:
         src = np.array([int(r["source_vertex"]) for r in rows], dtype=np.int64)
         tgt = np.array([int(r["target_vertex"]) for r in rows], dtype=np.int64)
     except (KeyError, ValueError, TypeError, json.JSONDecodeError) as exc:
-        raise _UsageError(f"{path} is not a result written by 'hiercorr match': {exc}") from None
+        raise UsageError(f"{path} is not a result written by 'hiercorr match': {exc}") from None
     return src, tgt
 
 
@@ -165,7 +162,7 @@ def cmd_match(args: argparse.Namespace) -> int:
     for p in outputs:
         check_writable(p, args.force)
     if args.output and Path(args.output).suffix.lower() not in (".csv", ".json"):
-        raise _UsageError(f"the output must end in .csv or .json, got {Path(args.output).name!r}")
+        raise UsageError(f"the output must end in .csv or .json, got {Path(args.output).name!r}")
     pipe = _pipeline(args)
     a, b = pipe.prepare(args.source), pipe.prepare(args.target)
     result = pipe.match(a, b)
@@ -213,7 +210,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     a, b = read_mesh(args.source), read_mesh(args.target)
     for arr, mesh, what in ((src, a, "source"), (tgt, b, "target")):
         if arr.size and (arr.min() < 0 or arr.max() >= mesh.n_vertices):
-            raise _UsageError(f"{args.result} names {what} vertices beyond the {mesh.n_vertices} of {what} mesh")
+            raise UsageError(f"{args.result} names {what} vertices beyond the {mesh.n_vertices} of {what} mesh")
     errors = None
     if args.ground_truth:
         from .evaluation import evaluate
@@ -272,7 +269,7 @@ def cmd_match_many(args: argparse.Namespace) -> int:
     from .config import load_config
 
     if sum(bool(x) for x in (args.pairs, args.folder, args.manifest)) != 1:
-        raise _UsageError("give exactly one of --pairs LIST, --folder DIR or --manifest FILE")
+        raise UsageError("give exactly one of --pairs LIST, --folder DIR or --manifest FILE")
     method = "default"
     if args.manifest:
         tasks = plan_tasks([args.manifest], [method])
@@ -280,7 +277,7 @@ def cmd_match_many(args: argparse.Namespace) -> int:
         pairs = pairs_from_file(args.pairs) if args.pairs else pairs_of_folder(args.folder, args.template)
         tasks = [PairTask(task_key(method, s, t), method, s, t) for s, t in pairs]
     if not tasks:
-        raise _UsageError("no pairs to match")
+        raise UsageError("no pairs to match")
     rows = run_pairs(tasks, {method: load_config(args.config)}, args.out, _executor(args),
                      retry_failed=args.retry_failed, keep_correspondences=True, echo=_out)
     failed = [r for r in rows if r.get("status") != "ok"]

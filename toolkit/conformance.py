@@ -20,7 +20,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ConfigError, HiercorrError, SolverError
+from .errors import ConfigError, ConformanceError, SolverError
 from .iqp import IQPProblem, IQPSolution
 
 __all__ = [
@@ -43,9 +43,6 @@ __all__ = [
 DEFAULT_SIZES: tuple[tuple[int, int], ...] = ((1, 1), (1, 4), (2, 2), (3, 3), (3, 5), (4, 4), (4, 6), (5, 5))
 """(n, m) of the random problems :func:`check_iqp_solver` tries."""
 
-
-class ConformanceError(HiercorrError, AssertionError):
-    """A plugin does not meet the contract a conformance check tests."""
 
 
 def brute_force_optimum(problem: IQPProblem) -> tuple[NDArray[np.int64], float]:

@@ -20,7 +20,8 @@ import logging
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import HiercorrError, TooFewKeypointsError
+from .validation import check_distance_matrix
+from .errors import InvalidInputError, TooFewKeypointsError
 
 __all__ = [
     "keypoint_density",
@@ -48,16 +49,11 @@ N_NEAREST = 3
 
 
 def _check_distances(distances: ArrayLike) -> NDArray[np.float64]:
-    d = np.asarray(distances, dtype=np.float64)
-    if d.ndim != 2 or d.shape[0] != d.shape[1]:
-        raise HiercorrError(f"distances must be a square (k, k) matrix, got shape {d.shape}")
-    k = d.shape[0]
-    if k < N_NEAREST + 1:
+    d = check_distance_matrix(distances, "the keypoint distances of Eq. 1", allow_inf=True, symmetric=False)
+    if d.shape[0] < N_NEAREST + 1:
         raise TooFewKeypointsError(
-            f"the density of Eq. 1 needs at least {N_NEAREST + 1} keypoints, got {k}"
+            f"the density of Eq. 1 needs at least {N_NEAREST + 1} keypoints, got {d.shape[0]}"
         )
-    if np.isnan(d).any() or (d < 0).any():
-        raise HiercorrError("distances must be non-negative numbers (inf allowed), got NaN or negatives")
     return d
 
 
@@ -138,14 +134,14 @@ def density_cutoff(k: int, densities: ArrayLike | None = None,
         The cut-off.
     """
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < N_NEAREST + 1:
-        raise HiercorrError(f"k must be an int >= {N_NEAREST + 1}, got {k!r}")
+        raise InvalidInputError(f"k must be an int >= {N_NEAREST + 1}, got {k!r}")
     if isinstance(relative, bool) or not isinstance(relative, (int, float)) or not 0.0 < relative <= 1.0:
-        raise HiercorrError(f"relative must be a float in (0, 1], got {relative!r}")
+        raise InvalidInputError(f"relative must be a float in (0, 1], got {relative!r}")
     if densities is None:
         return float(relative * DENSITY_PER_SQRT_K * np.sqrt(k))
     dens = np.asarray(densities, dtype=np.float64)
     if dens.shape != (k,):
-        raise HiercorrError(f"densities must have shape ({k},), got {dens.shape}")
+        raise InvalidInputError(f"densities must have shape ({k},), got {dens.shape}")
     finite = dens[np.isfinite(dens)]
     if finite.size == 0:
         return 0.0
@@ -176,7 +172,7 @@ def density_filter(distances: ArrayLike, cutoff: float | None = None,
         cut = density_cutoff(dens.size, dens, relative)
     else:
         if not (isinstance(cutoff, (int, float)) and not isinstance(cutoff, bool) and np.isfinite(cutoff)):
-            raise HiercorrError(f"cutoff must be a finite number, got {cutoff!r}")
+            raise InvalidInputError(f"cutoff must be a finite number, got {cutoff!r}")
         cut = float(cutoff)
     keep = dens >= cut
     log.debug("density filter: cut-off %.3g keeps %d of %d keypoints", cut, int(keep.sum()), keep.size)

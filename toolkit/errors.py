@@ -19,6 +19,14 @@ __all__ = [
     "SolverError",
     "PreparedShapeError",
     "OutputExistsError",
+    "InvalidInputError",
+    "InvalidSourcesError",
+    "DescriptorInputError",
+    "SpectralError",
+    "EvaluationError",
+    "ManifestError",
+    "ConformanceError",
+    "UsageError",
     "HiercorrWarning",
 ]
 
@@ -68,6 +76,40 @@ class PreparedShapeError(HiercorrError, ValueError):
 
 class OutputExistsError(HiercorrError, FileExistsError):
     """An output file exists already and overwriting it was not asked for."""
+
+
+class InvalidInputError(HiercorrError, ValueError):
+    """An argument of the wrong shape, type or value: index arrays, distance matrices, sizes,
+    keypoints, descriptors, options of a picture."""
+
+
+class InvalidSourcesError(InvalidInputError):
+    """Source vertex indices that are not a 1-d integer array within the mesh."""
+
+
+class DescriptorInputError(InvalidInputError):
+    """A descriptor got points or a spectrum it cannot work with."""
+
+
+class SpectralError(HiercorrError, RuntimeError):
+    """The Laplace-Beltrami eigenproblem could not be solved (no convergence, singular matrix,
+    a mesh too small or degenerate for the number of eigenpairs asked)."""
+
+
+class EvaluationError(HiercorrError, ValueError):
+    """Correspondences or ground-truth maps that do not fit the meshes they are evaluated on."""
+
+
+class ManifestError(HiercorrError, ValueError):
+    """A benchmark manifest that is missing, not JSON, or lacks or misuses a key or file."""
+
+
+class ConformanceError(HiercorrError, AssertionError):
+    """A plugin does not meet the contract a conformance check tests."""
+
+
+class UsageError(HiercorrError, ValueError):
+    """Bad command-line usage found after parsing (exit status 2)."""
 
 
 class HiercorrWarning(UserWarning):

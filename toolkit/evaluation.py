@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._arrays import readonly, set_frozen
-from .errors import HiercorrError
+from .validation import check_vertex_indices
+from .errors import EvaluationError
 from .mesh import Mesh
 
 __all__ = ["EvaluationError", "ErrorReport", "geodesic_errors", "evaluate", "GeodesicMethod"]
@@ -32,22 +33,9 @@ log = logging.getLogger(__name__)
 GeodesicMethod = Literal["fast_marching", "heat"]
 
 
-class EvaluationError(HiercorrError, ValueError):
-    """Correspondences or ground-truth maps that do not fit the meshes they are evaluated on."""
-
 
 def _as_indices(values: ArrayLike, name: str, upper: int, allow_unknown: bool = False) -> NDArray[np.int64]:
-    arr = np.asarray(values)
-    if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
-        raise EvaluationError(f"{name} must be a 1-d integer array, got dtype {arr.dtype} shape {arr.shape}")
-    arr = arr.astype(np.int64)
-    low = -1 if allow_unknown else 0
-    if arr.size and (arr.min() < low or arr.max() >= upper):
-        raise EvaluationError(
-            f"{name} must hold vertex indices in [{low}, {upper - 1}], got values in "
-            f"[{int(arr.min())}, {int(arr.max())}]"
-        )
-    return arr
+    return check_vertex_indices(values, upper, name, allow_unknown=allow_unknown, error=EvaluationError)
 
 
 def _distance_rows(mesh: Mesh, sources: NDArray[np.int64], targets: list[NDArray[np.int64]],

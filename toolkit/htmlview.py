@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import HiercorrError
+from .errors import InvalidInputError
 from .fileio import atomic_write_text, check_writable
 from .mesh import Mesh
 from .plotting import check_match_inputs, match_colors, place_pair
@@ -36,7 +36,7 @@ def _import_plotly() -> Any:
     try:
         import plotly.graph_objects as go
     except ImportError:  # pragma: no cover - plotly ships with open3d
-        raise HiercorrError(
+        raise InvalidInputError(
             "the HTML view needs plotly; install it with `pip install plotly`"
         ) from None
     return go

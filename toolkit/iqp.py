@@ -25,11 +25,12 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
 
 from ._arrays import readonly, set_frozen
 from .errors import SolverError
 
-__all__ = ["IQPProblem", "IQPSolution", "Status"]
+__all__ = ["IQPProblem", "IQPSolution", "Status", "candidate_mask"]
 
 Status = Literal["optimal", "feasible", "heuristic"]
 """``optimal``: proven optimal. ``feasible``: stopped early (time limit) with its best
@@ -234,3 +235,52 @@ class IQPSolution:
         if self.status not in ("optimal", "feasible", "heuristic"):
             raise SolverError(f"status must be optimal, feasible or heuristic, got {self.status!r}")
         set_frozen(self, "assignment", readonly(self.assignment, np.int64))
+
+
+def candidate_mask(linear: ArrayLike, n_candidates: int | None,
+                   allowed: ArrayLike | None = None) -> NDArray[np.bool_]:
+    """Prune each row of an assignment problem to its ``n_candidates`` cheapest columns.
+
+    The columns of the optimal *linear* assignment (Hungarian method on ``linear``, over the
+    allowed pairs) are always kept as well, so the pruned problem stays feasible whenever the
+    unpruned one is (a row-wise top-k alone can leave two rows with the same single candidate).
+    The one pruning rule of hiercorr: the matchers use it to build leaf IQPs, the ``game``
+    solver to choose its strategies.
+
+    Parameters
+    ----------
+    linear : (n, m) array_like of float
+        Linear costs, ``n <= m``.
+    n_candidates : int or None
+        Columns kept per row; None, 0 or ``>= m`` keeps every allowed column.
+    allowed : (n, m) array_like of bool, optional
+        Pairs that may be kept at all (default: every pair).
+
+    Returns
+    -------
+    (n, m) bool
+        The kept pairs, a subset of ``allowed``.
+
+    Raises
+    ------
+    SolverError
+        If no assignment of every row to a distinct allowed column exists.
+    """
+    c = np.asarray(linear, dtype=np.float64)
+    n, m = c.shape
+    ok = np.ones((n, m), dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
+    if not n_candidates or n_candidates >= m:
+        return ok.copy()
+    k = max(int(n_candidates), 1)
+    finite = c[ok]
+    big = (float(np.abs(finite).max()) + 1.0) * (n + 1) if finite.size else 1.0
+    costs = np.where(ok, c, big)
+    best = np.argpartition(costs, k - 1, axis=1)[:, :k]
+    mask = np.zeros((n, m), dtype=bool)
+    np.put_along_axis(mask, best, True, axis=1)
+    rows, cols = linear_sum_assignment(costs)
+    if not ok[rows, cols].all():
+        raise SolverError(f"no assignment of all {n} rows to distinct allowed columns exists "
+                          f"({int(ok.sum())} allowed pairs of {ok.size})")
+    mask[rows, cols] = True
+    return mask & ok

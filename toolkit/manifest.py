@@ -25,15 +25,12 @@ from typing import Any, Literal, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import HiercorrError
+from .errors import HiercorrError, ManifestError
 
 __all__ = ["ManifestError", "ShapeEntry", "PairEntry", "Manifest", "load_manifest", "pair_ground_truth"]
 
 IDENTITY = "identity"
 
-
-class ManifestError(HiercorrError, ValueError):
-    """A benchmark manifest that is missing, not JSON, or lacks or misuses a key or file."""
 
 
 @dataclass(frozen=True)

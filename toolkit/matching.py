@@ -30,11 +30,10 @@ from typing import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
 from .errors import SolverError
-from .iqp import IQPProblem, IQPSolution
+from .iqp import IQPProblem, IQPSolution, candidate_mask
 from .results import Correspondences, KeypointMatches
 from .tree import DecompositionTree, TreeNode
 
@@ -115,38 +114,6 @@ def quadratic_weight(alpha: float, n_rows: int) -> float:
     ``alpha`` times its mean distortion against the other assignments (module docstring).
     """
     return float(alpha) / max(int(n_rows) - 1, 1)
-
-
-def candidate_mask(linear: ArrayLike, n_candidates: int | None) -> NDArray[np.bool_]:
-    """Prune each row of an assignment problem to its ``n_candidates`` cheapest columns.
-
-    The columns of the optimal *linear* assignment (Hungarian method on ``linear``) are always
-    kept as well, so the pruned problem stays feasible (a row-wise top-k alone can leave two
-    rows with the same single candidate).
-
-    Parameters
-    ----------
-    linear : (n, m) array_like of float
-        Linear costs, ``n <= m``.
-    n_candidates : int or None
-        Columns kept per row; None or ``>= m`` keeps every column.
-
-    Returns
-    -------
-    (n, m) bool
-        The allowed pairs.
-    """
-    c = np.asarray(linear, dtype=np.float64)
-    n, m = c.shape
-    if n_candidates is None or n_candidates >= m:
-        return np.ones((n, m), dtype=bool)
-    k = max(int(n_candidates), 1)
-    best = np.argpartition(c, k - 1, axis=1)[:, :k]
-    mask = np.zeros((n, m), dtype=bool)
-    np.put_along_axis(mask, best, True, axis=1)
-    rows, cols = linear_sum_assignment(c)
-    mask[rows, cols] = True
-    return mask
 
 
 def internal_problem(region_rows: ArrayLike, region_cols: ArrayLike, area_rows: ArrayLike,

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import __version__
 from .config import PLUGIN_STAGES, config_digest, load_config, resolve_config, stage_params
-from .errors import ConfigError, HiercorrError, PreparedShapeError, TooFewKeypointsError
+from .errors import ConfigError, InvalidInputError, InvalidMeshError, PreparedShapeError, TooFewKeypointsError
 from .mesh import Mesh
 from .prepared import PreparedShape
 from .registry import Registry, make_registry
@@ -59,8 +59,6 @@ order turns differences of 1e-16 into different meshes."""
 def _unit_area(mesh: Mesh) -> Mesh:
     """``mesh`` centred at its vertex centroid, scaled to unit surface area, and rounded to
     :data:`QUANTUM`."""
-    from .errors import InvalidMeshError
-
     scale = float(np.sqrt(mesh.area))
     if not np.isfinite(scale) or scale <= 0:
         raise InvalidMeshError(f"the mesh has zero surface area (area {mesh.area!r}); expected a surface")
@@ -161,7 +159,7 @@ class Pipeline:
 
         original = read_mesh(mesh) if isinstance(mesh, (str, os.PathLike)) else mesh
         if not isinstance(original, Mesh):
-            raise HiercorrError(f"expected a Mesh, a PreparedShape or a path, got {type(mesh).__name__}")
+            raise InvalidInputError(f"expected a Mesh, a PreparedShape or a path, got {type(mesh).__name__}")
         cached = self._cache_lookup(original)
         if cached is not None:
             return cached
@@ -236,7 +234,7 @@ class Pipeline:
             geodesics = 0.5 * (geodesics + geodesics.T)
             np.fill_diagonal(geodesics, 0.0)
         if not np.all(np.isfinite(geodesics)):
-            raise HiercorrError("geodesic distances between keypoints are not finite: is the mesh connected?")
+            raise InvalidMeshError("geodesic distances between keypoints are not finite: is the mesh connected?")
         with _timed(timings, "density"):
             if cfg["density"]["enabled"]:
                 cutoff = cfg["density"]["cutoff"]

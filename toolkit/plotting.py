@@ -37,7 +37,8 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import HiercorrError
+from .validation import check_vertex_indices
+from .errors import InvalidInputError
 from .fileio import atomic_write_bytes, check_writable
 from .mesh import Mesh
 from .params import check_int
@@ -234,25 +235,14 @@ def match_colors(points: ArrayLike) -> NDArray[np.float64]:
 # -- input checks --------------------------------------------------------------------------------
 def _check_size(owner: str, size: Sequence[int]) -> tuple[int, int]:
     if not isinstance(size, (tuple, list)) or len(size) != 2:
-        raise HiercorrError(f"size of {owner} must be a (width, height) pair of ints, got {size!r}")
+        raise InvalidInputError(f"size of {owner} must be a (width, height) pair of ints, got {size!r}")
     w = check_int(owner, "size[0]", size[0], low=16, high=20000)
     h = check_int(owner, "size[1]", size[1], low=16, high=20000)
     return w, h
 
 
 def _check_indices(owner: str, name: str, values: ArrayLike, n_vertices: int) -> NDArray[np.int64]:
-    arr = np.asarray(values)
-    if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
-        raise HiercorrError(
-            f"{name} of {owner} must be a 1-d array of vertex indices, got dtype {arr.dtype} shape {arr.shape}"
-        )
-    arr = arr.astype(np.int64)
-    if arr.size and (arr.min() < 0 or arr.max() >= n_vertices):
-        raise HiercorrError(
-            f"{name} of {owner} must be vertex indices in [0, {n_vertices - 1}], "
-            f"got values in [{int(arr.min())}, {int(arr.max())}]"
-        )
-    return arr
+    return check_vertex_indices(values, n_vertices, f"{name} of {owner}")
 
 
 def check_match_inputs(owner: str, source: Mesh, target: Mesh, source_vertices: ArrayLike,
@@ -268,11 +258,11 @@ def check_match_inputs(owner: str, source: Mesh, target: Mesh, source_vertices: 
     """
     for name, m in (("source", source), ("target", target)):
         if not isinstance(m, Mesh):
-            raise HiercorrError(f"{name} of {owner} must be a hiercorr Mesh, got {type(m).__name__}")
+            raise InvalidInputError(f"{name} of {owner} must be a hiercorr Mesh, got {type(m).__name__}")
     sv = _check_indices(owner, "source_vertices", source_vertices, source.n_vertices)
     tv = _check_indices(owner, "target_vertices", target_vertices, target.n_vertices)
     if sv.shape != tv.shape:
-        raise HiercorrError(
+        raise InvalidInputError(
             f"source_vertices and target_vertices of {owner} must have one length, got {sv.size} and {tv.size}"
         )
     err = None
@@ -280,11 +270,11 @@ def check_match_inputs(owner: str, source: Mesh, target: Mesh, source_vertices: 
         try:
             err = np.asarray(errors, dtype=np.float64)
         except (TypeError, ValueError):
-            raise HiercorrError(f"errors of {owner} must be numbers, got {errors!r:.80}") from None
+            raise InvalidInputError(f"errors of {owner} must be numbers, got {errors!r:.80}") from None
         if err.shape != sv.shape:
-            raise HiercorrError(f"errors of {owner} must have shape {sv.shape}, got {err.shape}")
+            raise InvalidInputError(f"errors of {owner} must have shape {sv.shape}, got {err.shape}")
         if not np.all(np.isfinite(err)):
-            raise HiercorrError(f"errors of {owner} must be finite, got {int(np.sum(~np.isfinite(err)))} NaN/inf")
+            raise InvalidInputError(f"errors of {owner} must be finite, got {int(np.sum(~np.isfinite(err)))} NaN/inf")
     return sv, tv, err
 
 
@@ -527,19 +517,19 @@ def render_tree(mesh: Mesh, tree: DecompositionTree, keypoint_vertices: ArrayLik
     check_writable(path, force)
     w, h = _check_size(owner, size)
     if not isinstance(mesh, Mesh):
-        raise HiercorrError(f"mesh of {owner} must be a hiercorr Mesh, got {type(mesh).__name__}")
+        raise InvalidInputError(f"mesh of {owner} must be a hiercorr Mesh, got {type(mesh).__name__}")
     if not isinstance(tree, DecompositionTree):
-        raise HiercorrError(f"tree of {owner} must be a DecompositionTree, got {type(tree).__name__}")
+        raise InvalidInputError(f"tree of {owner} must be a DecompositionTree, got {type(tree).__name__}")
     kv = _check_indices(owner, "keypoint_vertices", keypoint_vertices, mesh.n_vertices)
     for node in tree:
         if node.keypoints.size and (node.keypoints.min() < 0 or node.keypoints.max() >= kv.size):
-            raise HiercorrError(
+            raise InvalidInputError(
                 f"tree node {node.id} has keypoint indices in [{int(node.keypoints.min())}, "
                 f"{int(node.keypoints.max())}], but {owner} got {kv.size} keypoint_vertices"
             )
         pf = node.patch_faces
         if pf.size and (pf.min() < 0 or pf.max() >= mesh.n_faces):
-            raise HiercorrError(
+            raise InvalidInputError(
                 f"tree node {node.id} has patch faces in [{int(pf.min())}, {int(pf.max())}], "
                 f"but the mesh has {mesh.n_faces} faces"
             )

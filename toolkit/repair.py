@@ -42,7 +42,7 @@ def _corner_components(faces: NDArray[np.int64]) -> tuple[int, NDArray[np.int64]
     """
     m = faces.shape[0]
     corner = np.arange(3 * m).reshape(m, 3)
-    rows, cols = [], []
+    rows = []
     for k in range(3):  # edge (k, k+1) of each face
         a, b = faces[:, k], faces[:, (k + 1) % 3]
         key = np.sort(np.column_stack([a, b]), axis=1)

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._arrays import readonly, set_frozen
-from .errors import HiercorrError
+from .errors import InvalidInputError
 
 __all__ = ["Keypoints", "Spectrum", "Descriptors", "Correspondences", "KeypointMatches", "MatchResult"]
 
@@ -36,12 +36,12 @@ class Keypoints:
     def __post_init__(self) -> None:
         idx = np.asarray(self.indices)
         if idx.ndim != 1 or (idx.size and idx.dtype.kind not in "iu"):
-            raise HiercorrError(f"keypoint indices must be a 1-d integer array, got {idx.dtype} {idx.shape}")
+            raise InvalidInputError(f"keypoint indices must be a 1-d integer array, got {idx.dtype} {idx.shape}")
         resp = np.asarray(self.responses, dtype=np.float64)
         if resp.shape != idx.shape:
-            raise HiercorrError(f"responses must have shape {idx.shape}, got {resp.shape}")
+            raise InvalidInputError(f"responses must have shape {idx.shape}, got {resp.shape}")
         if np.unique(idx).size != idx.size:
-            raise HiercorrError("keypoint indices must be distinct")
+            raise InvalidInputError("keypoint indices must be distinct")
         set_frozen(self, "indices", readonly(idx, np.int64))
         set_frozen(self, "responses", readonly(resp))
 
@@ -76,7 +76,7 @@ class Spectrum:
         phi = np.asarray(self.eigenvectors, dtype=np.float64)
         mass = np.asarray(self.mass, dtype=np.float64)
         if lam.ndim != 1 or phi.ndim != 2 or phi.shape[1] != lam.size or mass.shape != (phi.shape[0],):
-            raise HiercorrError(
+            raise InvalidInputError(
                 "spectrum arrays must be eigenvalues (k,), eigenvectors (n, k), mass (n,); got "
                 f"{lam.shape}, {phi.shape}, {mass.shape}"
             )
@@ -112,7 +112,7 @@ class Descriptors:
         v = np.asarray(self.values, dtype=np.float64)
         s = np.asarray(self.scales, dtype=np.float64)
         if v.ndim != 2 or s.shape != (v.shape[1],):
-            raise HiercorrError(f"descriptors must be values (k, d) and scales (d,), got {v.shape}, {s.shape}")
+            raise InvalidInputError(f"descriptors must be values (k, d) and scales (d,), got {v.shape}, {s.shape}")
         set_frozen(self, "values", readonly(v))
         set_frozen(self, "scales", readonly(s))
 
@@ -142,7 +142,7 @@ class Correspondences:
         arrays = [np.asarray(getattr(self, n)) for n in ("source", "target", "level", "cost")]
         shapes = {a.shape for a in arrays}
         if len(shapes) != 1 or arrays[0].ndim != 1:
-            raise HiercorrError(f"correspondence arrays must be 1-d of one length, got {sorted(shapes)}")
+            raise InvalidInputError(f"correspondence arrays must be 1-d of one length, got {sorted(shapes)}")
         for name, arr, dt in zip(("source", "target", "level", "cost"), arrays,
                                  (np.int64, np.int64, np.int64, np.float64)):
             set_frozen(self, name, readonly(arr, dt))

@@ -8,7 +8,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .errors import HiercorrError
+from .errors import InvalidInputError
 from .mesh import Mesh
 
 __all__ = ["ring_matrix", "k_rings", "adaptive_rings"]
@@ -34,7 +34,7 @@ def k_rings(mesh: Mesh, k: int) -> sp.csr_matrix:
         Number of rings, ``k >= 0`` (0 gives the identity).
     """
     if not isinstance(k, (int, np.integer)) or k < 0:
-        raise HiercorrError(f"k must be an int >= 0, got {k!r}")
+        raise InvalidInputError(f"k must be an int >= 0, got {k!r}")
     one = ring_matrix(mesh).astype(np.int32)
     out = sp.identity(mesh.n_vertices, dtype=np.int32, format="csr")
     for _ in range(int(k)):
@@ -80,7 +80,7 @@ def adaptive_rings(mesh: Mesh, radius: float, min_rings: int = 1,
         The number of rings ``k_i`` used for each vertex.
     """
     if not (1 <= min_rings <= max_rings):
-        raise HiercorrError(f"need 1 <= min_rings <= max_rings, got {min_rings} and {max_rings}")
+        raise InvalidInputError(f"need 1 <= min_rings <= max_rings, got {min_rings} and {max_rings}")
     n = mesh.n_vertices
     one = ring_matrix(mesh).astype(np.int32)
     v = mesh.vertices

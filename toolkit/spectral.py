@@ -21,7 +21,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 from threadpoolctl import threadpool_limits
 
-from .errors import HiercorrError, InvalidMeshError
+from .errors import InvalidMeshError, SpectralError
 from .params import check_int
 from .results import Spectrum
 
@@ -44,10 +44,6 @@ _SHIFT_FACTOR = 1e-6
 so ``L - sigma M`` is positive definite, and proportional to the mesh's own eigenvalue scale so
 that scaling a mesh scales every step of the computation the same way."""
 
-
-class SpectralError(HiercorrError, RuntimeError):
-    """The Laplace-Beltrami eigenproblem could not be solved (no convergence, singular matrix,
-    a mesh too small or degenerate for the number of eigenpairs asked)."""
 
 
 def _check_arrays(vertices: ArrayLike, faces: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
