@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from hiercorr import Mesh
-from hiercorr.config import resolve_config
+from hiercorr.config import PLUGIN_STAGES, resolve_config
 from hiercorr.errors import HiercorrError
 from hiercorr.meshio import clean_mesh, largest_component, read_mesh
 from hiercorr.pipeline import Pipeline
@@ -56,9 +56,10 @@ def test_reading_any_bytes_raises_only_hiercorr_errors(tmp_path_factory, content
     path = tmp_path_factory.mktemp("fuzz") / f"mesh{suffix}"
     path.write_bytes(content)
     try:
-        read_mesh(path)
+        mesh = read_mesh(path)
     except HiercorrError:
-        pass
+        return
+    _check_valid_mesh(mesh)
 
 
 @st.composite
@@ -82,7 +83,18 @@ def test_reading_off_like_text_raises_only_hiercorr_errors(tmp_path_factory, tex
         mesh = read_mesh(path)
     except HiercorrError:
         return
-    assert mesh.n_faces >= 1
+    _check_valid_mesh(mesh)
+    assert mesh.n_vertices <= int(text.splitlines()[1].split()[0])  # never more than declared
+
+
+def _check_valid_mesh(mesh: Mesh) -> None:
+    """What a successful read promises: a non-empty triangle mesh of finite float64 vertices
+    whose faces index existing, distinct vertices."""
+    assert mesh.n_faces >= 1 and mesh.faces.shape[1] == 3
+    assert mesh.vertices.dtype == np.float64 and np.all(np.isfinite(mesh.vertices))
+    assert mesh.faces.min() >= 0 and mesh.faces.max() < mesh.n_vertices
+    f = mesh.faces
+    assert np.all((f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2]))
 
 
 REGISTRY = make_registry(entry_points=False)
@@ -118,7 +130,9 @@ def test_any_config_resolves_or_raises_a_hiercorr_error(cfg):
         out = resolve_config(cfg, REGISTRY)
     except HiercorrError:
         return
-    assert set(out) >= {"keypoints", "solver"}
+    for stage, kind in PLUGIN_STAGES.items():  # every stage resolved to an available plugin
+        assert out[stage]["use"] in REGISTRY.available(kind)
+    assert resolve_config(out, REGISTRY) == out  # a resolved config is a fixed point
 
 
 @st.composite
@@ -141,7 +155,11 @@ def test_the_pipeline_on_random_shapes_raises_only_hiercorr_errors(mesh, matcher
         result = pipe.match(mesh, mesh)
     except HiercorrError:
         return
-    assert result.correspondences.source.max() < mesh.n_vertices
+    c = result.correspondences
+    assert len(c) >= 1 and c.source.shape == c.target.shape == c.cost.shape
+    assert c.source.min() >= 0 and c.source.max() < mesh.n_vertices
+    assert c.target.min() >= 0 and c.target.max() < mesh.n_vertices
+    assert np.unique(c.source).size == len(c) and np.all(np.isfinite(c.cost))
 
 
 # -- reproducibility and invariance (on the demo pair, no decimation) ------------------------
