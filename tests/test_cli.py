@@ -124,3 +124,62 @@ def test_prepare_match_tree_show(capsys, pair, tmp_path):
     code, out, err = run(capsys, "show", str(pair["source"]), str(pair["target"]), str(out_csv), "-o", str(pic))
     assert code == 0, err
     assert pic.stat().st_size > 10_000
+
+
+ALL_COMMANDS = ["plugins", "prepare", "match", "tree", "show", "show-tree", "bench", "match-many", "perturb",
+                "make-benchmark", "demo"]
+
+
+def test_every_command_is_tested_here(capsys):
+    code, out, _ = run(capsys, "--help")
+    listed = {line.split()[0] for line in out.split("COMMAND", 2)[-1].splitlines()
+              if line.startswith("    ") and not line.startswith("      ")}
+    assert listed == set(ALL_COMMANDS)
+    for command in ALL_COMMANDS:
+        code, out, _ = run(capsys, command, "--help")
+        assert code == 0 and "usage: hiercorr" in out
+
+
+def test_perturb_writes_mesh_and_ground_truth(capsys, pair, tmp_path):
+    out = tmp_path / "noisy.off"
+    code, text, err = run(capsys, "perturb", str(pair["target"]), "noise", "2", "-o", str(out), "--seed", "3")
+    assert code == 0, err
+    gt = tmp_path / "noisy.gt.txt"
+    assert out.exists() and gt.exists()
+    from hiercorr.meshio import read_mesh, read_vertex_map
+
+    mesh = read_mesh(out)
+    assert read_vertex_map(gt).shape == (mesh.n_vertices,)
+    code, _, err = run(capsys, "perturb", str(pair["target"]), "noise", "2", "-o", str(out))
+    assert code == 2 and "exists" in err  # never overwritten without --force
+    code, _, err = run(capsys, "perturb", str(pair["target"]), "noise", "9", "-o", str(tmp_path / "x.off"))
+    assert code == 2
+
+
+def test_make_benchmark_writes_a_manifest(capsys, pair, tmp_path):
+    out = tmp_path / "set"
+    code, _, err = run(capsys, "make-benchmark", str(pair["target"]), "--out", str(out), "--symmetry",
+                       str(pair["symmetry"]), "--transformations", "noise", "scale", "--strengths", "1", "2")
+    assert code == 0, err
+    doc = json.loads(next(out.glob("*.json")).read_text())
+    assert len(doc["pairs"]) == 4
+    assert {p["transformation"] for p in doc["pairs"]} == {"noise", "scale"}
+
+
+@pytest.mark.slow
+def test_show_tree_match_many_and_demo(capsys, pair, tmp_path):
+    cfg = str(pair["config"])
+    pic = tmp_path / "tree.png"
+    code, _, err = run(capsys, "show-tree", str(pair["target"]), "-o", str(pic), "--config", cfg)
+    assert code == 0, err
+    assert pic.stat().st_size > 10_000
+    pairs = tmp_path / "pairs.txt"
+    pairs.write_text(f"{pair['source']} {pair['target']}\n")
+    code, _, err = run(capsys, "match-many", "--pairs", str(pairs), "--out", str(tmp_path / "many"), "--config", cfg)
+    assert code == 0, err
+    rows = [json.loads(line) for line in (tmp_path / "many" / "results.jsonl").read_text().splitlines()]
+    assert len(rows) == 1 and rows[0].get("status", "ok") == "ok"
+    code, _, err = run(capsys, "demo", "--out", str(tmp_path / "demo"), "--config", cfg)
+    assert code == 0, err
+    for name in ("correspondences.csv", "result.json", "match.png", "match.html"):
+        assert (tmp_path / "demo" / name).stat().st_size > 0, name
