@@ -1,8 +1,11 @@
-"""The example third-party package under docs/examples/, pip-installed for real."""
+"""The example third-party package under docs/examples/, pip-installed for real into a
+throw-away folder (``pip install --target``) that only these tests' subprocesses see on their
+``PYTHONPATH``: the developer's environment is never changed."""
 
 from __future__ import annotations
 
 import importlib.util
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -11,7 +14,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "docs" / "examples" / "hiercorr-fps"
-HIERCORR = Path(sys.executable).with_name("hiercorr")
+PLUGINS_COMMAND = "from hiercorr.cli import main; raise SystemExit(main(['plugins']))"
 
 
 def _pip(*args: str) -> subprocess.CompletedProcess:
@@ -20,18 +23,26 @@ def _pip(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def installed_example():
-    local_build = all(importlib.util.find_spec(m) for m in ("setuptools", "wheel"))
+def installed_example(tmp_path_factory):
+    """An environment (for subprocesses) in which the example package is installed."""
+    target = tmp_path_factory.mktemp("site")
+    local_build = importlib.util.find_spec("setuptools") is not None
     isolation = ["--no-build-isolation"] if local_build else []
-    done = _pip("install", "--no-deps", *isolation, str(EXAMPLE))
+    done = _pip("install", "--no-deps", "--target", str(target), *isolation, str(EXAMPLE))
     if done.returncode != 0:
         pytest.fail(f"pip could not install the example plugin:\n{done.stdout}\n{done.stderr}")
-    yield
-    _pip("uninstall", "-y", "hiercorr-fps")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(target), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    return env
+
+
+def test_the_example_is_not_in_this_environment(installed_example):
+    assert importlib.util.find_spec("hiercorr_fps") is None
 
 
 def test_plugins_command_lists_the_example_with_its_distribution(installed_example):
-    out = subprocess.run([str(HIERCORR), "plugins"], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", PLUGINS_COMMAND], capture_output=True, text=True,
+                         env=installed_example)
     assert out.returncode == 0, out.stderr
     line = next(ln for ln in out.stdout.splitlines() if " fps " in f" {ln} ")
     assert "keypoint_detector" in line and "hiercorr-fps 0.2.0" in line
@@ -46,7 +57,7 @@ pipe = Pipeline({{"keypoints": {{"use": "fps", "n_points": 60}}}})
 shape = pipe.prepare(demo_pair().target)
 print(shape.n_detected, len(shape.keypoints), pipe.plugin_versions["keypoints:fps"])
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=installed_example)
     assert out.returncode == 0, out.stderr
     n_detected, n_kept, *version = out.stdout.split()
     assert int(n_detected) == 60 and 4 <= int(n_kept) <= 60
@@ -62,5 +73,5 @@ try:
 except ConfigError as exc:
     print(exc)
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=installed_example)
     assert "The 'n_points' parameter of fps must be an int in [1, inf). Got -3 instead." in out.stdout
