@@ -32,3 +32,24 @@ def test_every_plugin_parameter_is_documented():
 def test_every_hook_is_in_the_plugin_authors_guide():
     guide = (DOCS / "plugin-authors.md").read_text()
     assert all(hook in guide for hook in HOOK_KINDS.values())
+
+
+def _toml_blocks(text: str) -> list[str]:
+    import re
+
+    return re.findall(r"```toml\n(.*?)```", text, re.S)
+
+
+def test_user_guide_config_example_is_the_defaults():
+    import tomllib
+
+    from hiercorr.config import resolve_config
+
+    reg = make_registry(entry_points=False)
+    defaults = resolve_config({}, reg)
+    example = tomllib.loads(_toml_blocks((DOCS / "user-guide.md").read_text())[0])
+    stale = [f"[{section}] {key} = {value!r} (default {defaults[section].get(key)!r})"
+             for section, values in example.items() for key, value in values.items()
+             if defaults[section].get(key) != value]
+    assert not stale, f"docs/user-guide.md shows values that are not the defaults: {stale}"
+    assert resolve_config(example, reg) == defaults
