@@ -183,3 +183,16 @@ def test_show_tree_match_many_and_demo(capsys, pair, tmp_path):
     assert code == 0, err
     for name in ("correspondences.csv", "result.json", "match.png", "match.html"):
         assert (tmp_path / "demo" / name).stat().st_size > 0, name
+
+
+@pytest.mark.slow
+def test_quiet_prints_nothing_but_errors(capfd, pair, tmp_path):
+    # capfd, not capsys: a solver library printing from C (HiGHS' banner) must not get through
+    out_csv = tmp_path / "q.csv"
+    code, out, err = run(capfd, "match", str(pair["source"]), str(pair["target"]), "-o", str(out_csv),
+                         "--config", str(pair["config"]), "-q")
+    assert code == 0 and out_csv.exists()
+    assert out == "" and err == ""
+    code, out, err = run(capfd, "match", str(pair["source"]), str(pair["target"]), "-o", str(out_csv),
+                         "--config", str(pair["config"]), "-q")
+    assert code == 2 and out == "" and "exists" in err  # errors still reach stderr

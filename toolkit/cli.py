@@ -42,8 +42,18 @@ def _pipeline(args: argparse.Namespace):
     return Pipeline(args.config, cache_dir=getattr(args, "cache", None))
 
 
+_QUIET = False  # -q: status lines are not printed (set by main for the command being run)
+
+
 def _out(text: str) -> None:
+    """A line of the output the user asked for (a listing, a tree): printed even with -q."""
     sys.stdout.write(text if text.endswith("\n") else text + "\n")
+
+
+def _say(text: str) -> None:
+    """A status line (what was done, what was written, a summary): left out with -q."""
+    if not _QUIET:
+        _out(text)
 
 
 # -- commands --------------------------------------------------------------------------------
@@ -70,7 +80,7 @@ def cmd_prepare(args: argparse.Namespace) -> int:
     check_writable(out, args.force)
     shape = _pipeline(args).prepare(args.mesh)
     shape.save(out)
-    _out(f"prepared {args.mesh}: {shape.mesh.n_vertices} working vertices, "
+    _say(f"prepared {args.mesh}: {shape.mesh.n_vertices} working vertices, "
          f"{len(shape.keypoints)} of {shape.n_detected} keypoints kept, "
          f"{len(shape.tree)} tree nodes, depth {shape.tree.depth} -> {out}")
     return 0
@@ -168,13 +178,13 @@ def cmd_match(args: argparse.Namespace) -> int:
     result = pipe.match(a, b)
     report = _evaluate(args, result, b) if args.ground_truth else None
     t = result.timings
-    _out(f"{len(result)} correspondences; matching {t.get('matching', 0):.3f} s "
+    _say(f"{len(result)} correspondences; matching {t.get('matching', 0):.3f} s "
          f"(prepare {t.get('prepare_source', 0):.2f} s + {t.get('prepare_target', 0):.2f} s)")
     if report is not None:
-        _out(describe_report(report))
+        _say(describe_report(report))
     if args.output:
         write_result(result, Path(args.output), force=args.force, report=report)
-        _out(f"wrote {args.output}")
+        _say(f"wrote {args.output}")
     if args.plot or args.html:
         _draw(args, a, b, result, report)
     return 0
@@ -187,12 +197,12 @@ def _draw(args, a, b, result, report) -> None:
         from .plotting import render_match
 
         render_match(a.original, b.original, c.source, c.target, args.plot, errors=errors, force=args.force)
-        _out(f"wrote {args.plot}")
+        _say(f"wrote {args.plot}")
     if args.html:
         from .htmlview import match_html
 
         match_html(a.original, b.original, c.source, c.target, args.html, errors=errors, force=args.force)
-        _out(f"wrote {args.html}")
+        _say(f"wrote {args.html}")
 
 
 def cmd_tree(args: argparse.Namespace) -> int:
@@ -218,12 +228,12 @@ def cmd_show(args: argparse.Namespace) -> int:
         sym = read_vertex_map(args.symmetry) if args.symmetry else None
         errors = evaluate(b, src, tgt, read_vertex_map(args.ground_truth), target_symmetry=sym).errors
     path = render_match(a, b, src, tgt, args.output, errors=errors, force=args.force)
-    _out(f"wrote {path}")
+    _say(f"wrote {path}")
     if args.html:
         from .htmlview import match_html
 
         match_html(a, b, src, tgt, args.html, errors=errors, force=args.force)
-        _out(f"wrote {args.html}")
+        _say(f"wrote {args.html}")
     return 0
 
 
@@ -232,7 +242,7 @@ def cmd_show_tree(args: argparse.Namespace) -> int:
 
     shape = _pipeline(args).prepare(args.mesh)
     path = render_tree(shape.mesh, shape.tree, shape.keypoints.indices, args.output, force=args.force)
-    _out(f"wrote {path}")
+    _say(f"wrote {path}")
     return 0
 
 
@@ -259,7 +269,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     run_bench(args.manifests, args.out, methods=args.methods, config=args.config,
               executor=_executor(args), retry_failed=args.retry_failed, echo=_out)
-    _out((Path(args.out) / "summary.md").read_text())
+    _say((Path(args.out) / "summary.md").read_text())
     return 0
 
 
@@ -281,7 +291,7 @@ def cmd_match_many(args: argparse.Namespace) -> int:
     rows = run_pairs(tasks, {method: load_config(args.config)}, args.out, _executor(args),
                      retry_failed=args.retry_failed, keep_correspondences=True, echo=_out)
     failed = [r for r in rows if r.get("status") != "ok"]
-    _out(f"{len(rows) - len(failed)} of {len(tasks)} pairs matched; results in {Path(args.out) / 'results.jsonl'}")
+    _say(f"{len(rows) - len(failed)} of {len(tasks)} pairs matched; results in {Path(args.out) / 'results.jsonl'}")
     for r in failed:
         _out(f"failed: {r['source']} -> {r['target']}: {r.get('message')}")
     return 0
@@ -302,7 +312,7 @@ def cmd_perturb(args: argparse.Namespace) -> int:
     write_vertex_map(result.ground_truth, gt, force=args.force,
                      header=f"{args.transformation} strength {args.strength} seed {args.seed} of {args.mesh}: "
                             f"null-shape vertex of each vertex, {exact}")
-    _out(f"{args.transformation} {args.strength}: {result.mesh.n_vertices} vertices -> {out}; ground truth ({exact}) -> {gt}")
+    _say(f"{args.transformation} {args.strength}: {result.mesh.n_vertices} vertices -> {out}; ground truth ({exact}) -> {gt}")
     return 0
 
 
@@ -316,7 +326,7 @@ def cmd_make_benchmark(args: argparse.Namespace) -> int:
     path = make_benchmark(args.null, args.out, symmetry_path=args.symmetry, transformations=args.transformations,
                           strengths=tuple(args.strengths), seed=args.seed, poses=poses or None, name=args.name,
                           force=args.force)
-    _out(f"wrote the benchmark manifest {path}")
+    _say(f"wrote the benchmark manifest {path}")
     return 0
 
 
@@ -445,6 +455,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: 0 for --help/--version, 2 for usage errors
         return int(exc.code or 0)
+    global _QUIET
+    _QUIET = bool(args.quiet)
     _setup_logging(-1 if args.quiet else args.verbose)
     try:
         return args.func(args)
