@@ -42,13 +42,14 @@ def baseline_seconds(repeat: int = 5) -> float:
 def mesh_at(n_vertices: int):
     """A real shape (TOSCA cat0 when the shared data is there, else the demo figure) at about
     ``n_vertices`` vertices."""
-    from hiercorr.meshio import read_mesh, simplify_mesh
+    from hiercorr.meshfiles import read_mesh
+    from hiercorr.preprocess import simplify_mesh
 
     path = DATA / "meshes" / "tosca" / "cat0.off"
     if path.exists():
         mesh = read_mesh(path)
     else:
-        from hiercorr.demo import demo_pair
+        from hiercorr.bench.demo import demo_pair
 
         mesh = demo_pair(resolution=max(n_vertices, 6000)).target
     if mesh.n_vertices < n_vertices:

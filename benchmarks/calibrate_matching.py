@@ -23,7 +23,7 @@ from hiercorr import Pipeline
 from hiercorr.decomposition import build_tree
 from hiercorr.evaluation import evaluate
 from hiercorr.matching import MatchWeights, match_flat, match_trees
-from hiercorr.meshio import read_vertex_map
+from hiercorr.mapfiles import read_vertex_map
 from hiercorr.registry import make_registry
 
 CALIBRATION = [("wolf1", "wolf0"), ("wolf2", "wolf0"), ("cat1", "cat0")]

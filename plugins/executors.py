@@ -1,6 +1,6 @@
 """Batch executors: local worker processes (default) and a Dask distributed cluster.
 
-Tasks are module-level functions of :mod:`hiercorr.batch` on small picklable arguments;
+Tasks are module-level functions of :mod:`hiercorr.bench.batch` on small picklable arguments;
 prepared shapes travel as files in the batch's content-addressed cache, which on a real
 cluster must be on a file system every worker sees.
 """

@@ -3,7 +3,6 @@ loses no pair; a rerun resumes."""
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import threading
@@ -14,7 +13,7 @@ import numpy as np
 import pytest
 
 from hiercorr import Mesh
-from hiercorr.batch import PairTask, RESULTS, pairs_from_file, pairs_of_folder, read_done, run_pairs, task_key
+from hiercorr.bench.batch import PairTask, RESULTS, pairs_from_file, pairs_of_folder, read_done, run_pairs, task_key
 from hiercorr.registry import make_registry
 
 # a generous time limit: every IQP is solved to proven optimality, so runs are reproducible
@@ -24,8 +23,8 @@ FAST = {"preprocess": {"target_vertices": 2500}, "spectrum": {"n_eigenpairs": 40
 
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
-    from hiercorr.demo import demo_pair
-    from hiercorr.meshio import write_mesh
+    from hiercorr.bench.demo import demo_pair
+    from hiercorr.meshfiles import write_mesh
 
     d = tmp_path_factory.mktemp("shapes")
     pair = demo_pair()

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from hiercorr import cli
+from hiercorr.cli import commands as cli
 
 HIERCORR = Path(sys.executable).with_name("hiercorr")
 FAST = '[preprocess]\ntarget_vertices = 3000\n[spectrum]\nn_eigenpairs = 40\n[keypoints]\nn_points = 60\n'
@@ -24,7 +24,7 @@ def run(capsys, *argv):
 
 @pytest.fixture(scope="module")
 def pair(tmp_path_factory):
-    from hiercorr.demo import demo_pair_files
+    from hiercorr.bench.demo import demo_pair_files
 
     folder = tmp_path_factory.mktemp("pair")
     files = demo_pair_files(folder)
@@ -146,7 +146,8 @@ def test_perturb_writes_mesh_and_ground_truth(capsys, pair, tmp_path):
     assert code == 0, err
     gt = tmp_path / "noisy.gt.txt"
     assert out.exists() and gt.exists()
-    from hiercorr.meshio import read_mesh, read_vertex_map
+    from hiercorr.meshfiles import read_mesh
+    from hiercorr.mapfiles import read_vertex_map
 
     mesh = read_mesh(out)
     assert read_vertex_map(gt).shape == (mesh.n_vertices,)

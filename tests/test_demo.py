@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from hiercorr import ConfigError, OutputExistsError
-from hiercorr.demo import demo_pair, demo_pair_files, figure_field, pose_vertices, skinning_weights
-from hiercorr.meshio import read_mesh, read_vertex_map
+from hiercorr.bench.demo import demo_pair, demo_pair_files, figure_field, pose_vertices, skinning_weights
+from hiercorr.meshfiles import read_mesh
+from hiercorr.mapfiles import read_vertex_map
 
 
 @pytest.fixture(scope="module")

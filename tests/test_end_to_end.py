@@ -36,8 +36,8 @@ def pipeline():
 @pytest.mark.parametrize("setname,label", PAIRS)
 def test_pose_pairs_match_within_the_measured_bound(pipeline, setname, label):
     from hiercorr.evaluation import evaluate
-    from hiercorr.manifest import load_manifest, pair_ground_truth
-    from hiercorr.meshio import read_mesh
+    from hiercorr.bench.manifest import load_manifest, pair_ground_truth
+    from hiercorr.meshfiles import read_mesh
 
     manifest = load_manifest(DATA / "benchmarks" / f"{setname}.json")
     pair = next(p for p in manifest.pairs if p.label == label)

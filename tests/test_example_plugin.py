@@ -14,7 +14,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "docs" / "examples" / "hiercorr-fps"
-PLUGINS_COMMAND = "from hiercorr.cli import main; raise SystemExit(main(['plugins']))"
+PLUGINS_COMMAND = "from hiercorr.cli.commands import main; raise SystemExit(main(['plugins']))"
 
 
 def _pip(*args: str) -> subprocess.CompletedProcess:
@@ -49,11 +49,11 @@ def test_plugins_command_lists_the_example_with_its_distribution(installed_examp
 
 
 def test_example_is_selected_by_config_and_runs(installed_example, tmp_path):
-    code = f"""
+    code = """
 import numpy as np
 from hiercorr.pipeline import Pipeline
-from hiercorr.demo import demo_pair
-pipe = Pipeline({{"keypoints": {{"use": "fps", "n_points": 60}}}})
+from hiercorr.bench.demo import demo_pair
+pipe = Pipeline({"keypoints": {"use": "fps", "n_points": 60}})
 shape = pipe.prepare(demo_pair().target)
 print(shape.n_detected, len(shape.keypoints), pipe.plugin_versions["keypoints:fps"])
 """

@@ -1,4 +1,4 @@
-"""Tests of hiercorr.htmlview: the self-contained interactive HTML view of a match."""
+"""Tests of hiercorr.viz.htmlview: the self-contained interactive HTML view of a match."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import open3d as o3d
 import pytest
 
 from hiercorr.errors import HiercorrError, OutputExistsError
-from hiercorr.htmlview import match_figure, match_html
+from hiercorr.viz.htmlview import match_figure, match_html
 from hiercorr.mesh import Mesh
 
 CHROMIUM = Path("/usr/bin/chromium")

@@ -10,8 +10,9 @@ import pytest
 
 from conftest import DATA, icosphere
 from hiercorr import ConfigError, OutputExistsError
-from hiercorr.makebench import make_benchmark
-from hiercorr.meshio import read_mesh, read_vertex_map, write_mesh, write_vertex_map
+from hiercorr.bench.makebench import make_benchmark
+from hiercorr.meshfiles import read_mesh, write_mesh
+from hiercorr.mapfiles import read_vertex_map, write_vertex_map
 
 FAST = ("noise", "holes", "sampling", "scale")
 
@@ -68,7 +69,7 @@ def test_writes_meshes_maps_and_a_manifest(ball: Path, tmp_path: Path) -> None:
 
 
 def test_manifest_loads(ball: Path, tmp_path: Path) -> None:
-    manifest_mod = pytest.importorskip("hiercorr.manifest", reason="hiercorr.manifest not written yet")
+    manifest_mod = pytest.importorskip("hiercorr.bench.manifest", reason="hiercorr.bench.manifest not written yet")
     manifest = make_benchmark(ball, tmp_path / "b", transformations=("holes", "noise"), strengths=(2,))
     m = manifest_mod.load_manifest(manifest)
     assert len(m) == 2 and set(m.shapes) == {"ball", "ball-holes-2", "ball-noise-2"}
@@ -143,7 +144,7 @@ def test_wolf_with_symmetry_and_poses(tmp_path: Path) -> None:
     assert data["pairs"][0]["ground_truth"] == "maps/wolf1-wolf0.txt"
     for p in _manifest_paths(manifest):
         assert p.is_file(), p
-    manifest_mod = pytest.importorskip("hiercorr.manifest", reason="hiercorr.manifest not written yet")
+    manifest_mod = pytest.importorskip("hiercorr.bench.manifest", reason="hiercorr.bench.manifest not written yet")
     m = manifest_mod.load_manifest(manifest)
     s = read_vertex_map(sym)
     for pair in m.pairs:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hiercorr import HiercorrError
-from hiercorr.manifest import Manifest, ManifestError, PairEntry, load_manifest, pair_ground_truth
+from hiercorr.bench.manifest import Manifest, ManifestError, PairEntry, load_manifest, pair_ground_truth
 
 DATA = Path(os.environ.get("HIERCORR_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib
 import itertools
-import time
 from dataclasses import dataclass
 from typing import ClassVar
 

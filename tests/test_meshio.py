@@ -10,17 +10,9 @@ import numpy as np
 import pytest
 
 from hiercorr import ConfigError, InvalidMeshError, Mesh, MeshIOError, OutputExistsError
-from hiercorr.meshio import (
-    SUPPORTED_EXTENSIONS,
-    VertexMap,
-    clean_mesh,
-    largest_component,
-    read_mesh,
-    read_vertex_map,
-    simplify_mesh,
-    write_mesh,
-    write_vertex_map,
-)
+from hiercorr.meshfiles import SUPPORTED_EXTENSIONS, read_mesh, write_mesh
+from hiercorr.preprocess import VertexMap, clean_mesh, largest_component, simplify_mesh
+from hiercorr.mapfiles import read_vertex_map, write_vertex_map
 
 DATA = Path(os.environ.get("HIERCORR_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
 

@@ -9,8 +9,8 @@ import pytest
 
 from conftest import DATA, icosphere
 from hiercorr import ConfigError, InvalidMeshError, Mesh
-from hiercorr.perturb import GENERATED_TRANSFORMATIONS, LEVELS, TRANSFORMATIONS, Perturbed, perturb
-from hiercorr.perturb_ops import bridge_faces, degenerate_faces, graph_distances, local_scale_weights
+from hiercorr.bench.perturb import GENERATED_TRANSFORMATIONS, LEVELS, TRANSFORMATIONS, Perturbed, perturb
+from hiercorr.bench.perturb_ops import bridge_faces, degenerate_faces, graph_distances, local_scale_weights
 
 WOLF = DATA / "meshes" / "tosca" / "wolf0.off"
 
@@ -21,7 +21,7 @@ def _mesh(which: str) -> Mesh:
         return icosphere(3)
     if not WOLF.exists():
         pytest.skip(f"shared data not found at {WOLF} (set HIERCORR_DATA to the data folder)")
-    from hiercorr.meshio import read_mesh
+    from hiercorr.meshfiles import read_mesh
 
     return read_mesh(WOLF)
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from hiercorr import Mesh, MatchResult, PreparedShape, __version__
+from hiercorr import MatchResult, PreparedShape, __version__
 from hiercorr.errors import PreparedShapeError, TooFewKeypointsError
 from hiercorr.pipeline import Pipeline
 
@@ -17,7 +17,7 @@ FAST = {"preprocess": {"target_vertices": 3000}, "spectrum": {"n_eigenpairs": 40
 
 @pytest.fixture(scope="module")
 def demo():
-    from hiercorr.demo import demo_pair
+    from hiercorr.bench.demo import demo_pair
 
     return demo_pair()
 
@@ -84,7 +84,7 @@ def test_load_refuses_other_version_config_and_corrupt_files(prepared, tmp_path)
 
 
 def test_match_accepts_meshes_paths_and_prepared(pipe, demo, prepared, tmp_path):
-    from hiercorr.meshio import write_mesh
+    from hiercorr.meshfiles import write_mesh
 
     src_path = write_mesh(demo.source, tmp_path / "source.off")
     tgt_path = prepared.save(tmp_path / "target.npz")

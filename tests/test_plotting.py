@@ -1,4 +1,4 @@
-"""Tests of hiercorr.plotting: PNG pictures of matches and decomposition trees."""
+"""Tests of hiercorr.viz.plotting: PNG pictures of matches and decomposition trees."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 
 from hiercorr.errors import ConfigError, HiercorrError, OutputExistsError
 from hiercorr.mesh import Mesh
-from hiercorr.plotting import (
+from hiercorr.viz.plotting import (
     _front_faces,
     _visible,
     decimate_for_display,
@@ -298,7 +298,7 @@ def test_render_tree_bad_indices(tree_case, tmp_path):
 
 def test_render_tree_decimated_mesh_keeps_region_colours(tmp_path, monkeypatch):
     # more faces than the display budget: labels travel to the decimated copy
-    import hiercorr.plotting as plotting
+    import hiercorr.viz.plotting as plotting
 
     monkeypatch.setattr(plotting, "MAX_DISPLAY_FACES", 1500)
     mesh = icosphere(4, (2.0, 1.0, 0.6))  # 5,120 faces

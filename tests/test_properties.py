@@ -15,7 +15,8 @@ from hypothesis.extra.numpy import arrays
 from hiercorr import Mesh
 from hiercorr.config import PLUGIN_STAGES, resolve_config
 from hiercorr.errors import HiercorrError
-from hiercorr.meshio import clean_mesh, largest_component, read_mesh
+from hiercorr.preprocess import clean_mesh, largest_component
+from hiercorr.meshfiles import read_mesh
 from hiercorr.pipeline import Pipeline
 from hiercorr.registry import make_registry
 from hiercorr.repair import make_manifold
@@ -89,12 +90,10 @@ def test_reading_off_like_text_raises_only_hiercorr_errors(tmp_path_factory, tex
 
 def _check_valid_mesh(mesh: Mesh) -> None:
     """What a successful read promises: a non-empty triangle mesh of finite float64 vertices
-    whose faces index existing, distinct vertices."""
+    whose faces index existing vertices (degenerate faces are kept as read; cleaning drops them)."""
     assert mesh.n_faces >= 1 and mesh.faces.shape[1] == 3
     assert mesh.vertices.dtype == np.float64 and np.all(np.isfinite(mesh.vertices))
     assert mesh.faces.min() >= 0 and mesh.faces.max() < mesh.n_vertices
-    f = mesh.faces
-    assert np.all((f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2]))
 
 
 REGISTRY = make_registry(entry_points=False)
@@ -159,13 +158,16 @@ def test_the_pipeline_on_random_shapes_raises_only_hiercorr_errors(mesh, matcher
     assert len(c) >= 1 and c.source.shape == c.target.shape == c.cost.shape
     assert c.source.min() >= 0 and c.source.max() < mesh.n_vertices
     assert c.target.min() >= 0 and c.target.max() < mesh.n_vertices
-    assert np.unique(c.source).size == len(c) and np.all(np.isfinite(c.cost))
+    assert np.all(np.isfinite(c.cost))
+    # each source keypoint is matched once (two keypoints may share an original vertex where
+    # the repair split a non-manifold vertex)
+    assert np.unique(result.keypoint_pairs[:, 0]).size == len(c)
 
 
 # -- reproducibility and invariance (on the demo pair, no decimation) ------------------------
 @pytest.fixture(scope="module")
 def demo():
-    from hiercorr.demo import demo_pair
+    from hiercorr.bench.demo import demo_pair
 
     return demo_pair()
 
@@ -176,7 +178,7 @@ def reference(demo):
 
 
 def _csv(result) -> bytes:
-    from hiercorr.cli import _correspondence_rows
+    from hiercorr.cli.commands import _correspondence_rows
 
     buf = io.StringIO()
     for r in _correspondence_rows(result):

@@ -11,7 +11,7 @@ import pytest
 
 from hiercorr import Mesh, cli
 from hiercorr.errors import HiercorrError, InvalidMeshError, MeshIOError, TooFewKeypointsError
-from hiercorr.meshio import write_mesh
+from hiercorr.meshfiles import write_mesh
 from hiercorr.pipeline import Pipeline
 
 # a generous time limit: IQPs finish, so results do not depend on the machine's speed
@@ -23,7 +23,7 @@ FAST_TOML = ('[preprocess]\ntarget_vertices = 2500\n[spectrum]\nn_eigenpairs = 4
 
 @pytest.fixture(scope="module")
 def demo():
-    from hiercorr.demo import demo_pair
+    from hiercorr.bench.demo import demo_pair
 
     return demo_pair()
 

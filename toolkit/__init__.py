@@ -31,9 +31,11 @@ from .errors import (
 )
 from .hookspecs import hookimpl
 from .iqp import IQPProblem, IQPSolution
-from .demo import DemoPair, demo_pair
+from hiercorr.bench.demo import DemoPair, demo_pair
 from .mesh import Mesh
-from .meshio import VertexMap, clean_mesh, largest_component, read_mesh, read_vertex_map, simplify_mesh, write_mesh
+from .preprocess import VertexMap, clean_mesh, largest_component, simplify_mesh
+from .meshfiles import read_mesh, write_mesh
+from .mapfiles import read_vertex_map
 from .pipeline import Pipeline
 from .prepared import PreparedShape
 from .registry import Registry, make_plugin_manager, make_registry

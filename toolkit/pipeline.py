@@ -133,7 +133,7 @@ class Pipeline:
         Parameters
         ----------
         mesh : Mesh, PreparedShape, or path
-            A mesh file (any format :func:`hiercorr.meshio.read_mesh` reads), a saved prepared
+            A mesh file (any format :func:`hiercorr.meshfiles.read_mesh` reads), a saved prepared
             shape (``.npz``), or a mesh in memory (never modified).
 
         Returns
@@ -155,7 +155,7 @@ class Pipeline:
         if isinstance(mesh, (str, os.PathLike)) and str(mesh).endswith(".npz"):
             return PreparedShape.load(mesh, expect_version=__version__,
                                       expect_config_digest=self.prepare_digest)
-        from .meshio import read_mesh
+        from .meshfiles import read_mesh
 
         original = read_mesh(mesh) if isinstance(mesh, (str, os.PathLike)) else mesh
         if not isinstance(original, Mesh):
@@ -177,7 +177,7 @@ class Pipeline:
     def _prepare_mesh(self, original: Mesh) -> PreparedShape:
         from .decomposition import build_tree
         from .density import density_cutoff, density_filter, keypoint_density
-        from .meshio import clean_mesh, largest_component, simplify_mesh
+        from .preprocess import clean_mesh, largest_component, simplify_mesh
         from .repair import make_manifold
         from .spectral import eigenpairs
 

@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from .mesh import Mesh
-from .meshio import VertexMap
+from .preprocess import VertexMap
 
 __all__ = ["manifold_report", "make_manifold"]
 

@@ -201,7 +201,7 @@ class MatchResult:
     def plot(self, source: Any, target: Any, path: Any, *, errors: Any = None, html: Any = None,
              force: bool = False, **kwargs: Any) -> Any:
         """Draw the correspondences on the two original meshes (see
-        :func:`hiercorr.plotting.render_match`).
+        :func:`hiercorr.viz.plotting.render_match`).
 
         Parameters
         ----------
@@ -221,14 +221,14 @@ class MatchResult:
         Path
             The PNG written.
         """
-        from .plotting import render_match
+        from hiercorr.viz.plotting import render_match
 
         a = getattr(source, "original", source)
         b = getattr(target, "original", target)
         c = self.correspondences
         out = render_match(a, b, c.source, c.target, path, errors=errors, force=force, **kwargs)
         if html is not None:
-            from .htmlview import match_html
+            from hiercorr.viz.htmlview import match_html
 
             match_html(a, b, c.source, c.target, html, errors=errors, force=force)
         return out

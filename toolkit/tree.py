@@ -179,7 +179,7 @@ class DecompositionTree:
 
     def plot(self, mesh: Any, keypoint_vertices: Any, path: Any, *, force: bool = False, **kwargs: Any) -> Any:
         """Draw the regions of each level, as in the paper's Figure 1 (see
-        :func:`hiercorr.plotting.render_tree`).
+        :func:`hiercorr.viz.plotting.render_tree`).
 
         Parameters
         ----------
@@ -190,7 +190,7 @@ class DecompositionTree:
         path : path-like
             The PNG to write.
         """
-        from .plotting import render_tree
+        from hiercorr.viz.plotting import render_tree
 
         return render_tree(mesh, self, keypoint_vertices, path, force=force, **kwargs)
 

@@ -1,4 +1,4 @@
-"""The geometric operations behind :mod:`hiercorr.perturb`, as pure functions on arrays.
+"""The geometric operations behind :mod:`hiercorr.bench.perturb`, as pure functions on arrays.
 
 Each function takes arrays (or a :class:`~hiercorr.mesh.Mesh`, which only holds read-only
 arrays) and returns new arrays; nothing is modified in place. Distances "along the surface"
@@ -16,8 +16,8 @@ import scipy.sparse.csgraph as csgraph
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from .errors import InvalidMeshError
-from .mesh import Mesh
+from hiercorr.errors import InvalidMeshError
+from hiercorr.mesh import Mesh
 
 __all__ = [
     "graph_distances",

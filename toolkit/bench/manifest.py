@@ -25,7 +25,7 @@ from typing import Any, Literal, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import HiercorrError, ManifestError
+from hiercorr.errors import HiercorrError, ManifestError
 
 __all__ = ["ManifestError", "ShapeEntry", "PairEntry", "Manifest", "load_manifest", "pair_ground_truth"]
 
@@ -215,8 +215,8 @@ def load_manifest(path: str | os.PathLike[str], *, check_files: bool = True) -> 
 
 
 def _read_map(path: Path) -> NDArray[np.int64]:
-    """Read a vertex map with :func:`hiercorr.meshio.read_vertex_map`, as a ManifestError."""
-    from .meshio import read_vertex_map
+    """Read a vertex map with :func:`hiercorr.mapfiles.read_vertex_map`, as a ManifestError."""
+    from hiercorr.mapfiles import read_vertex_map
 
     try:
         return np.asarray(read_vertex_map(path), dtype=np.int64)

@@ -23,12 +23,14 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from ._arrays import readonly, set_frozen
-from .errors import InvalidMeshError
-from .fileio import check_writable
-from .mesh import Mesh
-from .meshio import clean_mesh, largest_component, write_mesh, write_vertex_map
-from .params import check_int
+from hiercorr._arrays import readonly, set_frozen
+from hiercorr.errors import InvalidMeshError
+from hiercorr.fileio import check_writable
+from hiercorr.mesh import Mesh
+from hiercorr.preprocess import clean_mesh, largest_component
+from hiercorr.meshfiles import write_mesh
+from hiercorr.mapfiles import write_vertex_map
+from hiercorr.params import check_int
 
 __all__ = ["DemoPair", "demo_pair", "demo_pair_files", "figure_field", "pose_vertices", "skinning_weights"]
 

@@ -40,13 +40,13 @@ def run_demo(out: Path, *, force: bool = False,
     OutputExistsError
         If an output exists and ``force`` is False (nothing is written then).
     """
-    from .cli import describe_report, write_result
-    from .demo import demo_pair, demo_pair_files
-    from .evaluation import evaluate
-    from .fileio import check_writable
-    from .htmlview import match_html
-    from .pipeline import Pipeline
-    from .plotting import render_match
+    from hiercorr.cli.commands import describe_report, write_result
+    from hiercorr.bench.demo import demo_pair, demo_pair_files
+    from hiercorr.evaluation import evaluate
+    from hiercorr.fileio import check_writable
+    from hiercorr.viz.htmlview import match_html
+    from hiercorr.pipeline import Pipeline
+    from hiercorr.viz.plotting import render_match
 
     out = Path(out)
     names = ["correspondences.csv", "result.json", "match.png", "match.html"]

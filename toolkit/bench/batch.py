@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from .errors import HiercorrError
+from hiercorr.errors import HiercorrError
 
 __all__ = ["PairTask", "RESULTS", "read_done", "run_pairs", "pairs_of_folder", "pairs_from_file"]
 
@@ -84,7 +84,7 @@ def _append(out_dir: Path, row: Mapping[str, Any]) -> None:
 # -- tasks run by workers (module level, so that they pickle) -------------------------------
 def prepare_task(args: tuple[dict[str, Any], str, str]) -> dict[str, Any]:
     """Prepare one mesh into the cache; returns a row saying how it went."""
-    from .pipeline import Pipeline
+    from hiercorr.pipeline import Pipeline
 
     config, cache, mesh_path = args
     t0 = time.perf_counter()
@@ -99,7 +99,7 @@ def prepare_task(args: tuple[dict[str, Any], str, str]) -> dict[str, Any]:
 
 def match_task(args: tuple[PairTask, dict[str, Any], str, bool]) -> dict[str, Any]:
     """Match one pair (shapes come from the cache); score it when its ground truth is known."""
-    from .pipeline import Pipeline
+    from hiercorr.pipeline import Pipeline
 
     task, config, cache, keep = args
     row: dict[str, Any] = {"key": task.key, "method": task.method, "source": task.source,
@@ -125,8 +125,8 @@ def match_task(args: tuple[PairTask, dict[str, Any], str, bool]) -> dict[str, An
 
 
 def _score(task: PairTask, a, b, c) -> dict[str, Any]:
-    from .evaluation import evaluate
-    from .manifest import load_manifest, pair_ground_truth
+    from hiercorr.evaluation import evaluate
+    from hiercorr.bench.manifest import load_manifest, pair_ground_truth
 
     mpath, index = task.truth  # type: ignore[misc]
     man = load_manifest(mpath)
@@ -163,8 +163,8 @@ def run_pairs(tasks: Sequence[PairTask], configs: Mapping[str, dict[str, Any]], 
     list of dict
         The rows of every task (finished earlier or now), in task order.
     """
-    from .pipeline import Pipeline
-    from .progress import Progress
+    from hiercorr.pipeline import Pipeline
+    from hiercorr.bench.progress import Progress
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -197,7 +197,7 @@ def run_pairs(tasks: Sequence[PairTask], configs: Mapping[str, dict[str, Any]], 
 def pairs_of_folder(folder: str | os.PathLike[str], template: str | None = None) -> list[tuple[str, str]]:
     """All ordered pairs (a, b), a != b, of the mesh files in ``folder``; or every mesh against
     ``template`` when given."""
-    from .meshio import SUPPORTED_EXTENSIONS
+    from hiercorr.meshfiles import SUPPORTED_EXTENSIONS
 
     files = sorted(str(p) for p in Path(folder).iterdir()
                    if p.is_file() and any(p.name.lower().endswith(s) for s in SUPPORTED_EXTENSIONS))
@@ -208,7 +208,7 @@ def pairs_of_folder(folder: str | os.PathLike[str], template: str | None = None)
 
 def pairs_from_file(path: str | os.PathLike[str]) -> list[tuple[str, str]]:
     """Pairs listed one a line as ``SOURCE TARGET`` (paths relative to the list file; ``#`` comments)."""
-    from .errors import ConfigError
+    from hiercorr.errors import ConfigError
 
     base = Path(path).resolve().parent
     pairs = []

@@ -2,7 +2,7 @@
 
 The page holds both shapes (plotly ``Mesh3d``) side by side, the matched points (``Scatter3d``
 markers) and the lines joining them, in the same screen frame and scale as the PNG of
-:func:`hiercorr.plotting.render_match` (each shape scaled by 1/sqrt(area), seen along the
+:func:`hiercorr.viz.plotting.render_match` (each shape scaled by 1/sqrt(area), seen along the
 source's axis of least extent). plotly.js is written into the page (``include_plotlyjs=True``),
 so it opens offline in any browser, which can rotate, zoom and hover it (hover names each pair's
 vertex ids and error). plotly draws 3-D scenes with WebGL.
@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InvalidInputError
-from .fileio import atomic_write_text, check_writable
-from .mesh import Mesh
-from .plotting import check_match_inputs, match_colors, place_pair
+from hiercorr.errors import InvalidInputError
+from hiercorr.fileio import atomic_write_text, check_writable
+from hiercorr.mesh import Mesh
+from hiercorr.viz.plotting import check_match_inputs, match_colors, place_pair
 
 __all__ = ["match_html", "match_figure"]
 

@@ -32,17 +32,19 @@ import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .validation import check_vertex_indices
-from .errors import InvalidInputError
-from .fileio import atomic_write_bytes, check_writable
-from .mesh import Mesh
-from .params import check_int
-from .tree import DecompositionTree
+from hiercorr.validation import check_vertex_indices
+from hiercorr.errors import InvalidInputError
+from hiercorr.fileio import atomic_write_bytes, check_writable
+from hiercorr.mesh import Mesh
+from hiercorr.params import check_int
+
+if TYPE_CHECKING:  # only for the annotations: DecompositionTree.plot imports this module
+    from hiercorr.tree import DecompositionTree
 
 __all__ = [
     "render_match",
@@ -473,7 +475,7 @@ def _nearest_faces(mesh: Mesh, drawn: Mesh) -> NDArray[np.int64]:
     return np.asarray(nearest, dtype=np.int64)
 
 
-def render_tree(mesh: Mesh, tree: DecompositionTree, keypoint_vertices: ArrayLike,
+def render_tree(mesh: Mesh, tree: "DecompositionTree", keypoint_vertices: ArrayLike,
                 path: str | os.PathLike[str], *, size: tuple[int, int] = (1600, 800),
                 force: bool = False) -> Path:
     """Draw a decomposition tree, one panel per level (as the paper's Figure 1), as a PNG.
@@ -518,7 +520,7 @@ def render_tree(mesh: Mesh, tree: DecompositionTree, keypoint_vertices: ArrayLik
     w, h = _check_size(owner, size)
     if not isinstance(mesh, Mesh):
         raise InvalidInputError(f"mesh of {owner} must be a hiercorr Mesh, got {type(mesh).__name__}")
-    if not isinstance(tree, DecompositionTree):
+    if not callable(getattr(tree, "levels", None)) or not hasattr(tree, "nodes"):
         raise InvalidInputError(f"tree of {owner} must be a DecompositionTree, got {type(tree).__name__}")
     kv = _check_indices(owner, "keypoint_vertices", keypoint_vertices, mesh.n_vertices)
     for node in tree:

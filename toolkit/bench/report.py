@@ -10,7 +10,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from .fileio import atomic_write_bytes, atomic_write_text
+from hiercorr.fileio import atomic_write_bytes, atomic_write_text
 
 __all__ = ["write_reports", "strength_columns", "table_by_method", "table_by_transformation"]
 

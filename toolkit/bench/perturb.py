@@ -21,11 +21,11 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from ._arrays import readonly, set_frozen
-from .errors import ConfigError, InvalidMeshError
-from .mesh import Mesh
-from .params import check_choice, check_int
-from .perturb_ops import (
+from hiercorr._arrays import readonly, set_frozen
+from hiercorr.errors import ConfigError, InvalidMeshError
+from hiercorr.mesh import Mesh
+from hiercorr.params import check_choice, check_int
+from hiercorr.bench.perturb_ops import (
     apply_local_scale,
     bridge_faces,
     degenerate_faces,
@@ -229,14 +229,14 @@ def _micro_holes(mesh: Mesh, k: int, rng: np.random.Generator) -> _Result:
 
 
 def _sampling(mesh: Mesh, k: int, rng: np.random.Generator) -> _Result:
-    from .meshio import simplify_mesh  # open3d is imported only when needed
+    from hiercorr.preprocess import simplify_mesh
 
     keep = LEVELS["sampling"]["keep"][k]
     target = max(4, int(round(keep * mesh.n_vertices)))
     vm = simplify_mesh(mesh, target)
     out = vm.mesh
     if out.n_components > 1:
-        from .meshio import largest_component
+        from hiercorr.preprocess import largest_component
 
         lc = largest_component(out)
         out, to_input = lc.mesh, vm.to_input[lc.to_input]
@@ -311,7 +311,7 @@ def perturb(mesh: Mesh, transformation: str, strength: int, *, seed: int = 0) ->
     ------
     ConfigError
         If the transformation is unknown or "isometry" (which needs a real second pose: pass
-        ``poses`` to :func:`hiercorr.makebench.make_benchmark`), or the strength or seed is
+        ``poses`` to :func:`hiercorr.bench.makebench.make_benchmark`), or the strength or seed is
         out of range.
     InvalidMeshError
         If the shape does not allow the transformation (e.g. "topology" on a convex shape) or

@@ -1,8 +1,8 @@
 """``hiercorr bench``: every pair of one or more benchmark manifests, by several methods.
 
-Runs on the batch engine (:mod:`hiercorr.batch`): shapes prepared once into a shared cache,
+Runs on the batch engine (:mod:`hiercorr.bench.batch`): shapes prepared once into a shared cache,
 rows appended as pairs finish (resumable), any executor plugin. Summary tables and curves come
-from :mod:`hiercorr.benchreport`.
+from :mod:`hiercorr.bench.report`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import os
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
-from .config import CORE_DEFAULTS, load_config
-from .errors import ConfigError
+from hiercorr.config import CORE_DEFAULTS, load_config
+from hiercorr.errors import ConfigError
 
 __all__ = ["METHOD_PRESETS", "resolve_methods", "plan_tasks", "run_bench"]
 
@@ -69,8 +69,8 @@ def resolve_methods(methods: Iterable[str], base: Mapping[str, Any] | str | os.P
 
 def plan_tasks(manifest_paths: Iterable[str | os.PathLike[str]], methods: Iterable[str]) -> list:
     """Every (method, pair) of the manifests as batch tasks, scored against the ground truth."""
-    from .batch import PairTask
-    from .manifest import load_manifest
+    from hiercorr.bench.batch import PairTask
+    from hiercorr.bench.manifest import load_manifest
 
     tasks = []
     for mpath in manifest_paths:
@@ -117,11 +117,11 @@ def run_bench(manifests: list[str], out_dir: str | os.PathLike[str], *,
     Path
         The output folder.
     """
-    from .batch import run_pairs
-    from .benchreport import write_reports
+    from hiercorr.bench.batch import run_pairs
+    from hiercorr.bench.report import write_reports
 
     if executor is None:
-        from .registry import make_registry
+        from hiercorr.registry import make_registry
 
         executor = make_registry().create("executor", "local", {"workers": max(1, int(jobs))})
     configs = resolve_methods(methods, config)

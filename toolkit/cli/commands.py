@@ -17,8 +17,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from . import __version__
-from .errors import HiercorrError, UsageError
+from hiercorr import __version__
+from hiercorr.errors import HiercorrError, UsageError
 
 __all__ = ["main", "build_parser"]
 
@@ -37,7 +37,7 @@ def _setup_logging(verbosity: int) -> None:
 
 
 def _pipeline(args: argparse.Namespace):
-    from .pipeline import Pipeline
+    from hiercorr.pipeline import Pipeline
 
     return Pipeline(args.config, cache_dir=getattr(args, "cache", None))
 
@@ -58,7 +58,7 @@ def _say(text: str) -> None:
 
 # -- commands --------------------------------------------------------------------------------
 def cmd_plugins(args: argparse.Namespace) -> int:
-    from .registry import make_registry
+    from hiercorr.registry import make_registry
 
     reg = make_registry()
     for info in reg.all():
@@ -72,7 +72,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
 
 
 def cmd_prepare(args: argparse.Namespace) -> int:
-    from .fileio import check_writable
+    from hiercorr.fileio import check_writable
 
     out = Path(args.output)
     if out.suffix != ".npz":
@@ -96,7 +96,7 @@ def _correspondence_rows(result) -> list[dict[str, Any]]:
 
 def write_result(result, path: Path, *, force: bool, report=None) -> Path:
     """Write a MatchResult as CSV (one row a pair) or JSON (with timings and config)."""
-    from .fileio import atomic_write_text
+    from hiercorr.fileio import atomic_write_text
 
     rows = _correspondence_rows(result)
     if path.suffix.lower() == ".csv":
@@ -136,7 +136,7 @@ def describe_report(report) -> str:
 
 def read_result(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Read (source vertices, target vertices) from a CSV or JSON written by ``match``."""
-    from .errors import MeshIOError
+    from hiercorr.errors import MeshIOError
 
     try:
         text = path.read_text()
@@ -156,8 +156,8 @@ def read_result(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def _evaluate(args, result, target):
     """Eq. 14 of ``result`` against ``--ground-truth`` on the target's original mesh."""
-    from .evaluation import evaluate
-    from .meshio import read_vertex_map
+    from hiercorr.evaluation import evaluate
+    from hiercorr.mapfiles import read_vertex_map
 
     truth = read_vertex_map(args.ground_truth)
     sym = read_vertex_map(args.symmetry) if args.symmetry else None
@@ -166,7 +166,7 @@ def _evaluate(args, result, target):
 
 
 def cmd_match(args: argparse.Namespace) -> int:
-    from .fileio import check_writable
+    from hiercorr.fileio import check_writable
 
     outputs = [Path(p) for p in (args.output, args.plot, args.html) if p]
     for p in outputs:
@@ -194,12 +194,12 @@ def _draw(args, a, b, result, report) -> None:
     c = result.correspondences
     errors = report.errors if report is not None else None
     if args.plot:
-        from .plotting import render_match
+        from hiercorr.viz.plotting import render_match
 
         render_match(a.original, b.original, c.source, c.target, args.plot, errors=errors, force=args.force)
         _say(f"wrote {args.plot}")
     if args.html:
-        from .htmlview import match_html
+        from hiercorr.viz.htmlview import match_html
 
         match_html(a.original, b.original, c.source, c.target, args.html, errors=errors, force=args.force)
         _say(f"wrote {args.html}")
@@ -213,8 +213,9 @@ def cmd_tree(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from .meshio import read_mesh, read_vertex_map
-    from .plotting import render_match
+    from hiercorr.meshfiles import read_mesh
+    from hiercorr.mapfiles import read_vertex_map
+    from hiercorr.viz.plotting import render_match
 
     src, tgt = read_result(Path(args.result))
     a, b = read_mesh(args.source), read_mesh(args.target)
@@ -223,14 +224,14 @@ def cmd_show(args: argparse.Namespace) -> int:
             raise UsageError(f"{args.result} names {what} vertices beyond the {mesh.n_vertices} of {what} mesh")
     errors = None
     if args.ground_truth:
-        from .evaluation import evaluate
+        from hiercorr.evaluation import evaluate
 
         sym = read_vertex_map(args.symmetry) if args.symmetry else None
         errors = evaluate(b, src, tgt, read_vertex_map(args.ground_truth), target_symmetry=sym).errors
     path = render_match(a, b, src, tgt, args.output, errors=errors, force=args.force)
     _say(f"wrote {path}")
     if args.html:
-        from .htmlview import match_html
+        from hiercorr.viz.htmlview import match_html
 
         match_html(a, b, src, tgt, args.html, errors=errors, force=args.force)
         _say(f"wrote {args.html}")
@@ -238,7 +239,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_show_tree(args: argparse.Namespace) -> int:
-    from .plotting import render_tree
+    from hiercorr.viz.plotting import render_tree
 
     shape = _pipeline(args).prepare(args.mesh)
     path = render_tree(shape.mesh, shape.tree, shape.keypoints.indices, args.output, force=args.force)
@@ -247,14 +248,14 @@ def cmd_show_tree(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .demojob import run_demo
+    from hiercorr.cli.demojob import run_demo
 
     run_demo(Path(args.out), force=args.force, config=args.config, echo=_out)
     return 0
 
 
 def _executor(args: argparse.Namespace):
-    from .registry import make_registry
+    from hiercorr.registry import make_registry
 
     reg = make_registry()
     if args.executor == "dask" or args.scheduler:
@@ -265,7 +266,7 @@ def _executor(args: argparse.Namespace):
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import run_bench
+    from hiercorr.bench.runner import run_bench
 
     run_bench(args.manifests, args.out, methods=args.methods, config=args.config,
               executor=_executor(args), retry_failed=args.retry_failed, echo=_out)
@@ -274,9 +275,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_match_many(args: argparse.Namespace) -> int:
-    from .batch import PairTask, pairs_from_file, pairs_of_folder, run_pairs, task_key
-    from .bench import plan_tasks
-    from .config import load_config
+    from hiercorr.bench.batch import PairTask, pairs_from_file, pairs_of_folder, run_pairs, task_key
+    from hiercorr.bench.runner import plan_tasks
+    from hiercorr.config import load_config
 
     if sum(bool(x) for x in (args.pairs, args.folder, args.manifest)) != 1:
         raise UsageError("give exactly one of --pairs LIST, --folder DIR or --manifest FILE")
@@ -298,9 +299,10 @@ def cmd_match_many(args: argparse.Namespace) -> int:
 
 
 def cmd_perturb(args: argparse.Namespace) -> int:
-    from .fileio import check_writable
-    from .meshio import read_mesh, write_mesh, write_vertex_map
-    from .perturb import perturb
+    from hiercorr.fileio import check_writable
+    from hiercorr.meshfiles import read_mesh, write_mesh
+    from hiercorr.mapfiles import write_vertex_map
+    from hiercorr.bench.perturb import perturb
 
     out = Path(args.output)
     gt = Path(args.ground_truth_out) if args.ground_truth_out else out.with_suffix(".gt.txt")
@@ -317,7 +319,7 @@ def cmd_perturb(args: argparse.Namespace) -> int:
 
 
 def cmd_make_benchmark(args: argparse.Namespace) -> int:
-    from .makebench import make_benchmark
+    from hiercorr.bench.makebench import make_benchmark
 
     poses = []
     for spec in args.pose or []:
@@ -417,7 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--config", metavar="FILE")
     executor_opts(sp)
 
-    from .perturb import GENERATED_TRANSFORMATIONS
+    from hiercorr.bench.perturb import GENERATED_TRANSFORMATIONS
 
     sp = add("perturb", cmd_perturb, "apply one SHREC'10-style transformation at strength 1-5")
     sp.add_argument("mesh")

@@ -1,0 +1,1 @@
+"""Benchmarks around the library: perturbations, generated sets, batch runs, reports."""

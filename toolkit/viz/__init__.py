@@ -1,0 +1,1 @@
+"""Pictures of shapes, trees and correspondences (PNG and interactive HTML)."""
