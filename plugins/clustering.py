@@ -3,7 +3,7 @@
 Two built-ins:
 
 ``adaptive_medoid``
-    The paper's medoid-based adaptive clustering (Section 3.2; NOTES.md item 7), with
+    The paper's medoid-based adaptive clustering (Section 3.2; docs/paper-reading.md, "clustering"), with
     thresholds that shrink with the region's area.
 ``kmedoids``
     Plain alternating k-medoids with farthest-point initialisation, the number of clusters
@@ -89,7 +89,7 @@ def adaptive_thresholds(area_ratio: float, r0: float = 0.4, width: float = 0.5,
     """The intra- and inter-cluster thresholds (R, S) of Section 3.2.
 
     ``R = r0 exp(-(area_ratio - 1)^2 / width)`` and ``S = s_factor R``, both in units of
-    sqrt(area of the whole shape) (NOTES.md item 7).
+    sqrt(area of the whole shape) (docs/paper-reading.md, "clustering").
 
     Parameters
     ----------
@@ -201,7 +201,7 @@ def adaptive_medoid_clustering(distances: NDArray[np.float64], area_ratio: float
                                n_passes: int = 10, min_cluster_size: int = 10,
                                order: str = "farthest", drop_each_pass: bool = False,
                                assign_leftovers: bool = False) -> list[NDArray[np.int64]]:
-    """The paper's adaptive medoid clustering (Section 3.2, NOTES.md item 7).
+    """The paper's adaptive medoid clustering (Section 3.2, docs/paper-reading.md, "clustering").
 
     Each pass visits the keypoints in the given ``order``. A keypoint within R of the nearest
     medoid joins that medoid's cluster; one farther than S from every medoid starts a new
@@ -319,7 +319,7 @@ class AdaptiveMedoid:
     """Adaptive medoid clustering of the paper (Section 3.2), the default clusterer.
 
     Thresholds: ``R = r0 exp(-(area_ratio - 1)^2 / width)``, ``S = s_factor R`` in units of
-    sqrt(shape area) (NOTES.md item 7). See :func:`adaptive_medoid_clustering` for the passes
+    sqrt(shape area) (docs/paper-reading.md, "clustering"). See :func:`adaptive_medoid_clustering` for the passes
     and for why keypoints are visited farthest-first by default.
 
     Parameters

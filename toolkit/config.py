@@ -59,7 +59,7 @@ DEFAULT_PLUGINS: dict[str, str] = {
     "matching": "hierarchical",
     "solver": "pulp",
 }
-"""The paper's choices (NOTES.md): Harris 3D, HKS for regions, WKS for points, adaptive medoid
+"""The paper's choices (docs/paper-reading.md): Harris 3D, HKS for regions, WKS for points, adaptive medoid
 clustering, hierarchical matching; the IQP through PuLP. Geodesics by the heat method rather
 than the paper's fast marching: as accurate (0.73% against 0.77% mean error on a 10k-vertex
 sphere) and 3.6x faster (100 sources on 10k vertices, same run), so preparation stays within

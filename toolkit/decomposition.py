@@ -5,7 +5,7 @@ of keypoints and the mesh patch that covers them. A node is split by a clusterer
 (``cluster(distances, area_ratio)``) into child groups; each child's patch is grown over the
 mesh from the child's medoid until it covers the child's keypoints, bounded by the smallest
 sphere that encloses them and by the parent's patch (Algorithm 1 line 22 takes the patch of
-the parent's mesh). Readings taken (NOTES.md items 6 and 8):
+the parent's mesh). Readings taken (docs/paper-reading.md, "tree"):
 
 * a node is a leaf if its patch area is below ``leaf_area`` x the shape's area, if the
   clusterer returns fewer than 2 clusters, or if it sits at ``max_depth``;

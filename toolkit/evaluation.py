@@ -1,4 +1,4 @@
-"""The geodesic error of Eq. 14 and the SHREC'10 protocol (NOTES.md, "Evaluation").
+"""The geodesic error of Eq. 14 and the SHREC'10 protocol (docs/paper-reading.md, "evaluation").
 
 For correspondences ``(y_k, x_k)`` (``y_k`` on the transformed source, ``x_k`` on the null
 target), with ground-truth image ``x'_k`` of ``y_k`` and its symmetric twin ``x''_k``::

@@ -1,7 +1,7 @@
 """The integer quadratic program of Eq. 10 and Eq. 13, as data shared by every IQP solver.
 
 Given ``n <= m`` elements ``t_i`` and ``s_j``, a binary ``x`` of shape (n, m) is feasible when
-every row has exactly one 1 and every column at most one (Eq. 12 as NOTES.md reads it), and
+every row has exactly one 1 and every column at most one (Eq. 12 as docs/paper-reading.md reads it), and
 only allowed pairs are used. The objective is
 
     F(x) = sum_ij linear[i, j] x_ij

@@ -8,7 +8,7 @@ Conventions
 -----------
 * "source" is the transformed shape (y in Eq. 14), "target" the null shape (x). Pairs are
   returned as indices into each shape's keypoints.
-* In every IQP the side with fewer elements is the row side (``n <= m``, NOTES.md's reading of
+* In every IQP the side with fewer elements is the row side (``n <= m``, docs/paper-reading.md's reading of
   Eq. 12); the answer is swapped back so that pairs always read (source, target).
 * Distances are in unit-area units (the working meshes are scaled to unit area), areas are
   fractions of the shape's area.
