@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import open3d as o3d
 import pytest
+from conftest import DATA
+from conftest import icosphere as icosphere_mesh
 
 from hiercorr.errors import ConfigError
 from hiercorr.mesh import Mesh
@@ -31,14 +32,12 @@ PLUGINS = (HeatKernelSignature, WaveKernelSignature, ScaleInvariantHKS)
 
 
 def data_dir() -> Path:
-    env = os.environ.get("HIERCORR_DATA")
-    return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "data"
+    return DATA
 
 
 def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
-    m = o3d.geometry.TriangleMesh.create_icosahedron(1.0).subdivide_midpoint(subdivisions)
-    v = np.asarray(m.vertices)
-    return v / np.linalg.norm(v, axis=1, keepdims=True), np.asarray(m.triangles).astype(np.int64)
+    m = icosphere_mesh(subdivisions)  # the one icosphere of conftest.py, as arrays
+    return np.array(m.vertices), np.array(m.faces)
 
 
 def unit_area(v: np.ndarray, f: np.ndarray) -> np.ndarray:
