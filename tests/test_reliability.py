@@ -151,7 +151,10 @@ BROKEN = {
 }
 
 
-@pytest.fixture(params=sorted(BROKEN))
+SLOW_BROKEN = {"open boundary"}  # ~20 s each: the open mesh's one flat IQP (measured, --durations)
+
+
+@pytest.fixture(params=[pytest.param(k, marks=pytest.mark.slow) if k in SLOW_BROKEN else k for k in sorted(BROKEN)])
 def broken(request, demo):
     make, warning = BROKEN[request.param]
     return make(demo.source), warning
@@ -197,6 +200,7 @@ def test_too_few_keypoints_after_the_density_filter(demo, env, capsys, tmp_path)
     assert code == 2 and "density filter" in err
 
 
+@pytest.mark.slow  # ~60 s: one flat IQP over every keypoint
 def test_a_root_that_cannot_be_split_is_matched_as_one_leaf(demo, env):
     pipe = Pipeline({**FAST, "clustering": {"min_cluster_size": 1000}})
     result = pipe.match(demo.source, demo.target)
