@@ -38,6 +38,7 @@ __all__ = [
     "check_clusterer",
     "check_executor",
     "conformance_mesh",
+    "icosphere",
 ]
 
 DEFAULT_SIZES: tuple[tuple[int, int], ...] = ((1, 1), (1, 4), (2, 2), (3, 3), (3, 5), (4, 4), (4, 6), (5, 5))
@@ -283,9 +284,9 @@ def _square(x: Any) -> Any:
     return x * x
 
 
-def conformance_mesh() -> Any:
-    """A small closed test surface with some relief (an ellipsoid with bumps, ~640 vertices),
-    for the behaviour checks of detectors, descriptors and distance solvers."""
+def icosphere(subdivisions: int = 3) -> Any:
+    """A unit icosphere (closed, manifold, 10 * 4**s + 2 vertices): the test sphere of hiercorr's
+    own tests and of these checks."""
     from .mesh import Mesh
 
     t = (1 + 5 ** 0.5) / 2
@@ -295,18 +296,28 @@ def conformance_mesh() -> Any:
                   [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
                   [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
     v /= np.linalg.norm(v, axis=1, keepdims=True)
-    for _ in range(3):
+    for _ in range(subdivisions):
         edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
         uniq, inv = np.unique(edges, axis=0, return_inverse=True)
         mid = v[uniq].mean(axis=1)
         mid /= np.linalg.norm(mid, axis=1, keepdims=True)
-        m = inv.reshape(3, -1).T + len(v)
+        m = inv.reshape(3, -1).T + len(v)  # midpoints of edges (01, 12, 20) of each face
         v = np.vstack([v, mid])
         a, b, c = f[:, 0], f[:, 1], f[:, 2]
         f = np.vstack([np.column_stack([a, m[:, 0], m[:, 2]]), np.column_stack([b, m[:, 1], m[:, 0]]),
                        np.column_stack([c, m[:, 2], m[:, 1]]), m])
+    return Mesh(v, f)
+
+
+def conformance_mesh() -> Any:
+    """A small closed test surface with some relief (a bumpy ellipsoid, 642 vertices), for the
+    behaviour checks of detectors, descriptors and distance solvers."""
+    from .mesh import Mesh
+
+    sphere = icosphere(3)
+    v = sphere.vertices
     bumps = 1 + 0.15 * np.sin(3 * v[:, 0]) * np.cos(2 * v[:, 1]) + 0.1 * v[:, 2] ** 3
-    return Mesh(v * bumps[:, None] * np.array([1.6, 1.0, 0.8]), f)
+    return Mesh(v * bumps[:, None] * np.array([1.6, 1.0, 0.8]), sphere.faces)
 
 
 def check_keypoint_detector(detector: Any) -> None:
