@@ -161,10 +161,6 @@ def farthest_order(distances: NDArray[np.float64]) -> NDArray[np.int64]:
     return order
 
 
-VISIT_ORDERS = ("farthest", "density", "index")
-"""Orders in which :func:`adaptive_medoid_clustering` may visit the keypoints."""
-
-
 _ORDERS: dict[str, Callable[[NDArray[np.float64], float], NDArray[np.int64]]] = {
     "farthest": lambda d, r: farthest_order(d),
     "density": density_order,

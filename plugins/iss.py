@@ -62,7 +62,7 @@ def iss_saliency(vertices: NDArray[np.float64], points: NDArray[np.int64], radiu
     cov = np.zeros((points.size, 3, 3))
     np.add.at(cov, owner, d[:, :, None] * d[:, None, :])
     cov /= np.maximum(counts, 1)[:, None, None]
-    return np.linalg.eigvalsh(cov)[:, 0]
+    return np.asarray(np.linalg.eigvalsh(cov)[:, 0], dtype=np.float64)
 
 
 def iss_keypoints(mesh: Mesh, n_points: int = 100, salient_radius: float = 0.0,

@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Callable, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -243,6 +243,6 @@ class GameSolver:
 
 
 @hookimpl
-def hiercorr_register_iqp_solvers(register) -> None:  # type: ignore[no-untyped-def]
+def hiercorr_register_iqp_solvers(register: Callable[[type], None]) -> None:
     """Register the game-theoretic solver."""
     register(GameSolver)

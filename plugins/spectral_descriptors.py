@@ -371,7 +371,7 @@ class ScaleInvariantHKS:
     @property
     def taus(self) -> NDArray[np.float64]:
         """(S,) float64: the exponents."""
-        return self.tau_min + self.tau_step * np.arange(self.n_samples)
+        return np.asarray(self.tau_min + self.tau_step * np.arange(self.n_samples), dtype=np.float64)
 
     def compute(self, spectrum: Spectrum, points: NDArray[np.int64]) -> Descriptors:
         """Return the SI-HKS (k, n_frequencies) at ``points`` (k,); scales are frequency indices."""

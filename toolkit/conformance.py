@@ -105,7 +105,7 @@ def random_iqp(n: int, m: int, *, seed: int = 0, pruned: bool = False, alpha: fl
     dist_a = np.linalg.norm(pa[:, None] - pa[None], axis=-1)
     dist_b = np.linalg.norm(pb[:, None] - pb[None], axis=-1)
     linear = rng.random((n, m))
-    allowed = None
+    allowed = np.ones((n, m), dtype=bool)
     if pruned:
         allowed = rng.random((n, m)) < 0.5
         allowed[np.arange(n), rng.permutation(m)[:n]] = True
@@ -261,7 +261,7 @@ def check_plugin_class(cls: type) -> None:
     positional = [p.name for p in params if p.kind is not p.KEYWORD_ONLY]
     if positional:
         _fail(f"{label}: every parameter must be keyword-only, got {positional} as positional")
-    docs = {p.name: p.doc for p in PluginInfo("?", name, cls, "", "", "").parameters()}
+    docs = {p.name: p.doc for p in PluginInfo("?", str(name), cls, "", "", "").parameters()}
     for p in params:
         if getattr(instance, p.name, object()) != p.default:
             _fail(f"{label}: parameter {p.name!r} must be stored verbatim as an attribute "

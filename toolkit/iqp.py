@@ -72,7 +72,7 @@ class IQPProblem:
     dist_a: NDArray[np.float64]
     dist_b: NDArray[np.float64]
     alpha: float
-    allowed: NDArray[np.bool_] | None = None
+    allowed: NDArray[np.bool_] = None  # type: ignore[assignment]  # None: every pair (set in __post_init__)
     orient_a: NDArray[np.float64] | None = None
     orient_b: NDArray[np.float64] | None = None
     orient_weight: float = 0.0
@@ -129,7 +129,8 @@ class IQPProblem:
     @property
     def shape(self) -> tuple[int, int]:
         """``(n, m)``."""
-        return self.linear.shape  # type: ignore[return-value]
+        n, m = self.linear.shape
+        return int(n), int(m)
 
     @property
     def has_quadratic(self) -> bool:

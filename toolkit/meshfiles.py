@@ -78,7 +78,7 @@ def _split_extension(path: Path) -> tuple[str, bool]:
 
 def _make_mesh(path: Path, vertices: ArrayLike, faces: ArrayLike) -> Mesh:
     try:
-        return Mesh(vertices, faces)
+        return Mesh(vertices, faces)  # type: ignore[arg-type]  # Mesh converts and validates
     except InvalidMeshError as exc:
         raise InvalidMeshError(f"{path}: {exc}") from None
 

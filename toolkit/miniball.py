@@ -69,7 +69,7 @@ def circumsphere(support: ArrayLike) -> tuple[NDArray[np.float64], float]:
     return center, radius
 
 
-Vec = tuple[float, float, float]
+Vec = tuple[float, ...]  # a point (x, y, z)
 
 
 def _sub(a: Vec, b: Vec) -> Vec:
@@ -110,11 +110,11 @@ def _support_ball(support: list[Vec]) -> tuple[Vec, float]:
         det = 2.0 * _dot(c3, axb)
         if abs(det) > 1e-10 * scale ** 1.5:
             bxc, cxa = _cross(b, c3), _cross(c3, a)
-            off = tuple((aa * bxc[i] + bb * cxa[i] + cc * axb[i]) / det for i in range(3))
-            return (p0[0] + off[0], p0[1] + off[1], p0[2] + off[2]), _dot(off, off) ** 0.5
+            off4 = tuple((aa * bxc[i] + bb * cxa[i] + cc * axb[i]) / det for i in range(3))
+            return (p0[0] + off4[0], p0[1] + off4[1], p0[2] + off4[2]), _dot(off4, off4) ** 0.5
     # collinear or coplanar support: least squares in the affine hull
-    c, r = circumsphere(np.asarray(support))
-    return (float(c[0]), float(c[1]), float(c[2])), r
+    centre, r = circumsphere(np.asarray(support))
+    return (float(centre[0]), float(centre[1]), float(centre[2])), r
 
 
 def _mtf_ball(pts: list[Vec], end: int, support: list[Vec], tol: float) -> tuple[Vec, float]:

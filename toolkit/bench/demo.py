@@ -61,15 +61,15 @@ def _capsules() -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.fl
     Order: the 6 body capsules, then the 5 limb capsules of the left side (x > 0), then the
     same 5 mirrored (x < 0).
     """
-    caps = list(_BODY)
+    caps: list[tuple[tuple[float, ...], tuple[float, ...], float, float]] = list(_BODY)
     for sign in (1.0, -1.0):
         for a, b, ra, rb in _LIMBS:
             caps.append(((sign * a[0], a[1], a[2]), (sign * b[0], b[1], b[2]), ra, rb))
-    a = np.array([c[0] for c in caps], dtype=np.float64)
-    b = np.array([c[1] for c in caps], dtype=np.float64)
-    ra = np.array([c[2] for c in caps], dtype=np.float64)
-    rb = np.array([c[3] for c in caps], dtype=np.float64)
-    return a, b, ra, rb
+    ends_a = np.array([c[0] for c in caps], dtype=np.float64)
+    ends_b = np.array([c[1] for c in caps], dtype=np.float64)
+    radii_a = np.array([c[2] for c in caps], dtype=np.float64)
+    radii_b = np.array([c[3] for c in caps], dtype=np.float64)
+    return ends_a, ends_b, radii_a, radii_b
 
 
 def _segment_distances(points: NDArray[np.floating], a: NDArray[np.float64],
@@ -160,7 +160,7 @@ def _figure_mesh(n_vertices: int) -> Mesh:
     hi = np.array([1.05, 1.25, 0.35])
     shape = tuple(int(s) for s in np.ceil((hi - lo) / h).astype(int) + 1)
     vol = _narrow_band_volume(h, lo, shape)  # type: ignore[arg-type]
-    iso = o3d.t.geometry.TriangleMesh.create_isosurfaces(o3d.core.Tensor(vol), [0.0])
+    iso = o3d.t.geometry.TriangleMesh.create_isosurfaces(o3d.core.Tensor(vol), [0.0])  # type: ignore[call-overload]
     v = iso.vertex.positions.numpy().astype(np.float64) * h + lo
     f = iso.triangle.indices.numpy().astype(np.int64)
     dense = clean_mesh(Mesh(v, f)).mesh

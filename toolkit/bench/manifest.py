@@ -29,7 +29,7 @@ from hiercorr.errors import HiercorrError, ManifestError
 
 __all__ = ["ManifestError", "ShapeEntry", "PairEntry", "Manifest", "load_manifest", "pair_ground_truth"]
 
-IDENTITY = "identity"
+IDENTITY: Literal["identity"] = "identity"
 
 
 
