@@ -21,10 +21,10 @@ from hiercorr.plugins.solver_pulp import PulpSolver, glover_bounds, highs_availa
 from hiercorr.plugins.solver_simple import (
     ExactSolver,
     LinearAssignmentSolver,
-    branch_and_bound,
     enumerate_optimum,
     pair_cost_tensor,
 )
+from hiercorr.qap import branch_and_bound, pair_space
 from hiercorr.registry import make_registry
 
 REGISTRY = make_registry(entry_points=False)
@@ -79,7 +79,7 @@ def test_time_limit_variants(make) -> None:
 def test_pulp_agrees_with_exact(n: int, m: int, pruned: bool, linearization: str) -> None:
     problem = random_iqp(n, m, seed=n + m, pruned=pruned)
     exact = ExactSolver().solve(problem)
-    pulp_sol = PulpSolver(linearization=linearization, time_limit=120.0).solve(problem)
+    pulp_sol = PulpSolver(linearization=linearization, time_limit=120.0, presolve_nodes=0).solve(problem)
     assert exact.status == pulp_sol.status == "optimal"
     assert pulp_sol.objective == pytest.approx(exact.objective, rel=1e-6)
 
@@ -87,8 +87,8 @@ def test_pulp_agrees_with_exact(n: int, m: int, pruned: bool, linearization: str
 @pytest.mark.parametrize("n,m,pruned", [(4, 4, False), (4, 6, True), (6, 6, False)])
 def test_glover_and_rlt1_agree(n: int, m: int, pruned: bool) -> None:
     problem = random_iqp(n, m, seed=10 + n + m, pruned=pruned)
-    glover = PulpSolver(linearization="glover").solve(problem)
-    rlt1 = PulpSolver(linearization="rlt1").solve(problem)
+    glover = PulpSolver(linearization="glover", enumerate_below=0, presolve_nodes=0).solve(problem)
+    rlt1 = PulpSolver(linearization="rlt1", enumerate_below=0, presolve_nodes=0).solve(problem)
     assert glover.status == rlt1.status == "optimal"
     assert glover.objective == pytest.approx(rlt1.objective, rel=1e-6)
     assert rlt1.objective == pytest.approx(brute_force_optimum(problem)[1], rel=1e-6)
@@ -99,7 +99,7 @@ def test_pulp_backends(backend: str) -> None:
     if backend == "highs" and not highs_available():
         pytest.skip("highspy is not installed")
     problem = random_iqp(5, 6, seed=7)
-    sol = PulpSolver(backend=backend, enumerate_below=0).solve(problem)
+    sol = PulpSolver(backend=backend, enumerate_below=0, presolve_nodes=0).solve(problem)
     assert sol.status == "optimal"
     assert sol.objective == pytest.approx(brute_force_optimum(problem)[1], rel=1e-6)
     assert (backend if backend != "auto" else "highs") in sol.message or not highs_available()
@@ -115,17 +115,22 @@ def test_isometric_problem_is_solved_exactly(name: str) -> None:
 
 def test_glover_bounds_enclose_every_completion() -> None:
     problem = random_iqp(4, 5, seed=2, pruned=True)
-    q = pair_cost_tensor(problem.dist_a, problem.dist_b, problem.alpha)
-    lower, upper = glover_bounds(q, problem.allowed)
+    space = pair_space(problem)
+    lower, upper = glover_bounds(space)
     n, m = problem.shape
+    q = problem.pair_tensor()
     rows = np.arange(n)
+    seen = 0
     for perm in itertools.permutations(range(m), n):
         x = np.array(perm)
         if not problem.allowed[rows, x].all():
             continue
         s = q[rows[:, None], x[:, None], rows[None, :], x[None, :]].sum(axis=1)  # s_p(x) for p = (i, x_i)
-        assert np.all(lower[rows, x] <= s + 1e-12)
-        assert np.all(s <= upper[rows, x] + 1e-12)
+        k = space.index(x)
+        assert np.all(lower[k] <= s + 1e-12)
+        assert np.all(s <= upper[k] + 1e-12)
+        seen += 1
+    assert seen > 0
 
 
 def test_pair_cost_tensor_matches_objective() -> None:
@@ -144,10 +149,11 @@ def test_branch_and_bound_equals_enumeration(n: int, m: int, seed: int) -> None:
     problem = random_iqp(n, m, seed=seed, pruned=seed == 1)
     q = pair_cost_tensor(problem.dist_a, problem.dist_b, problem.alpha)
     _, v_enum = enumerate_optimum(problem.linear, q, problem.allowed)
-    x, v_bb, proven, _ = branch_and_bound(problem.linear, q, problem.allowed)
-    assert proven
-    assert v_bb == pytest.approx(v_enum, rel=1e-12)
-    assert problem.objective(x) == pytest.approx(v_bb, rel=1e-12)
+    space = pair_space(problem)
+    res = branch_and_bound(space)
+    assert res.proven
+    assert res.value == pytest.approx(v_enum, rel=1e-12)
+    assert problem.objective(space.cols[res.sel]) == pytest.approx(res.value, rel=1e-12)
 
 
 def test_exact_refuses_large_problems() -> None:
@@ -182,6 +188,7 @@ def test_game_candidates_are_pruned_per_row() -> None:
     (PulpSolver, {"backend": "gurobi"}),
     (PulpSolver, {"time_limit": 0.0}),
     (PulpSolver, {"mip_gap": 1.0}),
+    (PulpSolver, {"presolve_nodes": -1}),
     (ExactSolver, {"max_rows": 0}),
     (ExactSolver, {"time_limit": -1.0}),
     (GameSolver, {"lam": -1.0}),
@@ -197,11 +204,11 @@ def test_bad_parameters_raise_config_error(cls: type, params: dict) -> None:
 def test_pulp_presolve_enumerates_small_problems_exactly() -> None:
     problem = random_iqp(4, 5, seed=3)
     sol = PulpSolver().solve(problem)  # 5!/1! = 120 assignments <= enumerate_below
-    assert sol.status == "optimal" and "presolve" in sol.message
+    assert sol.status == "optimal" and sol.message.startswith("trivial:")
     assert sol.objective == pytest.approx(brute_force_optimum(problem)[1], rel=1e-9)
-    big = random_iqp(6, 7, seed=3)  # 5040 assignments: goes to the ILP
+    big = random_iqp(6, 7, seed=3)  # 5040 assignments: branch and bound
     sol = PulpSolver().solve(big)
-    assert "presolve" not in sol.message
+    assert sol.message.startswith("presolve:")
 
 
 def _oriented_problem(seed: int = 3) -> IQPProblem:
