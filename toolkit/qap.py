@@ -53,7 +53,7 @@ ENUMERATION_LIMIT = 2000
 ASCENT_ITERATIONS = 10
 """Default iterations of :func:`reformulate` before branch and bound."""
 
-NODE_ASCENT = 3
+NODE_ASCENT = 0
 """Default iterations of the same ascent on each node's subproblem."""
 
 
@@ -417,9 +417,9 @@ def _gl_costs(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[
     ``free`` lists the free pairs sorted by row, ``seg`` the start of each free row's run in
     ``free`` (one entry per row of ``free_rows``).
     """
-    sub = wb[np.ix_(free, free)]  # (F, F)
-    mins = np.minimum.reduceat(sub, seg, axis=1)  # (F, R): cheapest partner in each free row
-    return base[free] + mins.sum(axis=1)  # own row contributes 0 (w is 0 within a row)
+    sub = wb.take(free, axis=0).take(free, axis=1).T  # (F, F), partners along axis 0
+    mins = np.minimum.reduceat(sub, seg, axis=0)  # (R, F): cheapest partner in each free row
+    return base[free] + mins.sum(axis=0)  # own row contributes 0 (w is 0 within a row)
 
 
 def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairSpace,
@@ -456,10 +456,13 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairS
     else:
         h = _gl_costs(wb, base, free, rows[seg], seg)
     r_of = np.cumsum(np.r_[False, rows[1:] != rows[:-1]])  # (F,) free-row index
-    cols_u, c_of = np.unique(space.cols[free], return_inverse=True)
-    if cols_u.size < seg.size:  # fewer free columns than free rows
+    present = np.zeros(space.m + 1, dtype=np.int64)
+    present[space.cols[free] + 1] = 1
+    n_cols = int(present.sum())
+    if n_cols < seg.size:  # fewer free columns than free rows
         return math.inf, None, h, seg, free
-    mat = np.full((seg.size, cols_u.size), np.inf)
+    c_of = np.cumsum(present)[space.cols[free]]
+    mat = np.full((seg.size, n_cols), np.inf)
     mat[r_of, c_of] = h
     try:
         ri, ci = linear_sum_assignment(mat)
@@ -482,8 +485,9 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
     the fixed pairs, and, for every other free row, its cheapest compatible quadratic partner
     there; a linear assignment over these costs bounds every completion from below (each
     ordered pair of free rows is counted once, from its first row). The bound's own
-    assignment is evaluated as a candidate. The search branches on the free row with the
-    fewest pairs left, children in increasing bound-cost order.
+    assignment is evaluated as a candidate. The search branches on the free row whose
+    second-cheapest pair has the largest bound cost (a forced row first), children in
+    increasing bound-cost order.
 
     Parameters
     ----------
@@ -561,7 +565,13 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         if seg.size == 1:
             return  # one free row: the bound's assignment is the best leaf
         counts = np.diff(np.r_[seg, free.size])
-        k = int(np.argmin(counts))  # the most constrained free row
+        # fail first: the free row whose second-cheapest pair is dearest (chosen against the
+        # fewest-pairs and largest-regret rules on the TOSCA leaf problems: docs/benchmarks.md)
+        hs = np.where(np.isfinite(h), h, np.inf)
+        first = np.minimum.reduceat(hs, seg)
+        second = np.minimum.reduceat(np.where(hs == np.repeat(first, counts), np.inf, hs), seg)
+        second = np.where(counts == 1, np.inf, np.where(np.isfinite(second), second, first))
+        k = int(np.argmax(second))
         lo, hi = int(seg[k]), int(seg[k]) + int(counts[k])
         branch = free[lo:hi]
         order = np.argsort(h[lo:hi], kind="stable")
