@@ -3,15 +3,23 @@
 For TOSCA pose pairs (simplified to 10k vertices, 100 Harris keypoints, as in the paper) each
 method matches the same prepared shapes; the table gives the mean normalised geodesic error
 (Eq. 14), M and the matching time (preparation excluded), also as a ratio to the in-process
-baseline. Run: ``.venv/bin/python benchmarks/bench_matching.py [--pairs cat1:cat0 ...]``.
-The issue's goal: the default matching time at 10k vertices and 100 keypoints <= 0.1 s.
+baseline and to ``hierarchical + game`` in the same run. Run:
+``.venv/bin/python benchmarks/bench_matching.py [--pairs cat1:cat0 ...]``.
+Issue 13's goals: the default >= 5x faster than the game comparator, <= 0.03 s a pair.
+
+It also counts, for the default solver, which path closed each IQP (``trivial``: no quadratic
+term or enumerated; ``presolve``: the branch and bound of :mod:`hiercorr.qap`; ``ilp``: the
+PuLP model; status ``feasible``: stopped by the time limit) and the sizes it closed, from the
+solver's DEBUG log records.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import tempfile
 import time
+from collections import defaultdict
 
 import numpy as np
 from _common import DATA, baseline_seconds, table
@@ -30,6 +38,28 @@ METHODS = {
 }
 
 
+class PathCounter(logging.Handler):
+    """Collects the pulp solver's "IQP n x m closed by PATH (STATUS)" records."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.sizes: dict[str, list[tuple[int, int]]] = defaultdict(list)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.msg.startswith("IQP %dx%d closed by"):
+            n, m, path, status = record.args[:4]  # type: ignore[index, misc]
+            self.sizes[path if status == "optimal" else "time-limited"].append((int(n), int(m)))
+
+    def table(self) -> str:
+        rows = []
+        for path in ("trivial", "presolve", "ilp", "time-limited"):
+            got = self.sizes.get(path, [])
+            largest = max(got, key=lambda s: s[0] * s[1]) if got else None
+            rows.append([path, len(got), f"{largest[0]}x{largest[1]}" if largest else "-",
+                         float(np.median([n * m for n, m in got])) if got else 0.0])
+        return table(["path", "IQPs closed", "largest (n x m)", "median n*m"], rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--pairs", nargs="+", default=["cat1:cat0", "centaur1:centaur0", "dog1:dog0", "horse5:horse0"])
@@ -38,6 +68,10 @@ def main() -> None:
     base = baseline_seconds()
     print(f"baseline: {base * 1e3:.2f} ms")
     cache = tempfile.mkdtemp(prefix="hiercorr-bench-")
+    counter = PathCounter()
+    solver_log = logging.getLogger("hiercorr.plugins.solver_pulp")
+    solver_log.setLevel(logging.DEBUG)
+    solver_log.addHandler(counter)
     stats: dict[str, list[tuple[float, int, float]]] = {m: [] for m in args.methods}
     for spec in args.pairs:
         src, tgt = spec.split(":")
@@ -48,6 +82,7 @@ def main() -> None:
         for method in args.methods:
             pipe = Pipeline(METHODS[method], cache_dir=cache)
             a, b = pipe.prepare(src_p), pipe.prepare(tgt_p)
+            counter.setLevel(logging.DEBUG if method == "hierarchical + pulp (default)" else logging.CRITICAL + 1)
             t0 = time.perf_counter()
             result = pipe.match(a, b)
             secs = time.perf_counter() - t0
@@ -56,11 +91,18 @@ def main() -> None:
             stats[method].append((rep.mean_error_normalized, len(result), secs))
             print(f"{spec:20s} {method:30s} err {rep.mean_error_normalized:.4f}  M {len(result):3d}  {secs:.3f} s")
     rows = []
+    game = stats.get("hierarchical + game")
     for method, vals in stats.items():
         err, m, secs = (np.mean([v[i] for v in vals]) for i in range(3))
-        rows.append([method, float(err), float(m), float(secs), float(secs / base)])
+        med = float(np.median([v[2] for v in vals]))
+        vs_game = float(np.median([v[2] / g[2] for v, g in zip(vals, game)])) if game else float("nan")
+        rows.append([method, float(err), float(m), float(secs), med, float(med / base), vs_game])
     print()
-    print(table(["method", "mean error / sqrt(area)", "M", "matching s", "matching / baseline"], rows))
+    print(table(["method", "mean error / sqrt(area)", "M", "mean matching s", "median matching s",
+                 "median / baseline", "median time / hierarchical + game"], rows))
+    print()
+    print("IQPs of the default solver, by the path that closed them:")
+    print(counter.table())
 
 
 if __name__ == "__main__":

@@ -1,9 +1,13 @@
 """IQP solver time against problem size, as a ratio to the lap solver run in the same process.
 
 For n = m in SIZES, a dense problem and a pruned one (5 candidates per row, the cheapest by
-linear cost) from :func:`hiercorr.conformance.random_iqp`; each solver is timed on each, and
-its objective is compared with the best objective any solver found (``gap``). Solvers that
-would be hopeless are skipped (exact above its max_rows, rlt1 above RLT1_MAX).
+linear cost) from :func:`hiercorr.conformance.random_iqp`, and a near-isometric leaf-like
+problem (n rows among 3n columns, 4 candidates per row, like the matcher's leaves); each solver
+is timed on each, and its objective is compared with the best objective any solver found
+(``gap``). ``pulp`` is the default (presolve, then the ILP for what is left); ``pulp-ilp-*``
+skip the presolve search (``presolve_nodes=0``): the ILP alone, from the local-search warm
+start (before issue 13 the default solver was that ILP from the linear-assignment start). Solvers that would be hopeless are skipped (exact
+above its max_rows, rlt1 above RLT1_MAX, the ILP-only variants above ILP_MAX).
 
     python benchmarks/bench_solvers.py [--sizes 4 6 8] [--time-limit 10] [--solvers pulp exact]
 """
@@ -25,9 +29,23 @@ from hiercorr.plugins.solver_simple import ExactSolver, LinearAssignmentSolver
 
 log = logging.getLogger("bench_solvers")
 
-SIZES = (4, 6, 8, 10, 12, 15, 20)
+SIZES = (4, 6, 8, 10, 12, 15, 20, 30)
 RLT1_MAX = 12
+ILP_MAX = 15
 CANDIDATES = 5
+
+
+def near_isometric(n: int, seed: int, candidates: int = 4) -> IQPProblem:
+    """n rows that are n of 3n column points, jittered; descriptor costs noisy; pruned."""
+    rng = np.random.default_rng(seed)
+    m = 3 * n
+    pts = rng.random((m, 3))
+    truth = rng.permutation(m)[:n]
+    rows = pts[truth] + 0.02 * rng.normal(size=(n, 3))
+    linear = np.linalg.norm(pts[truth][:, None] + 0.3 * rng.normal(size=(n, 1, 3)) - pts[None], axis=-1)
+    base = IQPProblem(linear=linear, dist_a=np.linalg.norm(rows[:, None] - rows[None], axis=-1),
+                      dist_b=np.linalg.norm(pts[:, None] - pts[None], axis=-1), alpha=1.0 / max(n - 1, 1))
+    return pruned(base, candidates)
 
 
 def pruned(problem: IQPProblem, k: int) -> IQPProblem:
@@ -63,18 +81,20 @@ def main(argv: list[str] | None = None) -> None:
         "lap": LinearAssignmentSolver(),
         "game": GameSolver(),
         "exact": ExactSolver(time_limit=args.time_limit),
-        "pulp-glover-highs": PulpSolver(time_limit=args.time_limit),
-        "pulp-glover-cbc": PulpSolver(time_limit=args.time_limit, backend="cbc"),
-        "pulp-rlt1-highs": PulpSolver(time_limit=args.time_limit, linearization="rlt1"),
+        "pulp": PulpSolver(time_limit=args.time_limit),
+        "pulp-ilp-glover": PulpSolver(time_limit=args.time_limit, presolve_nodes=0),
+        "pulp-ilp-glover-cbc": PulpSolver(time_limit=args.time_limit, backend="cbc", presolve_nodes=0),
+        "pulp-ilp-rlt1": PulpSolver(time_limit=args.time_limit, linearization="rlt1", presolve_nodes=0),
     }
     if args.solvers:
         solvers = {k: v for k, v in solvers.items() if k in args.solvers or k == "lap"}
-    header = f"{'n':>3} {'case':<7} {'solver':<18} {'seconds':>9} {'x lap':>9} {'status':<9} {'gap':>8}"
+    header = f"{'n':>3} {'case':<8} {'solver':<20} {'seconds':>9} {'x lap':>9} {'status':<9} {'gap':>8}  path"
     print(header)
     print("-" * len(header))
     for n in args.sizes:
         dense = random_iqp(n, n, seed=n)
-        for case, problem in (("dense", dense), (f"prune{CANDIDATES}", pruned(dense, CANDIDATES))):
+        for case, problem in (("dense", dense), (f"prune{CANDIDATES}", pruned(dense, CANDIDATES)),
+                              ("near-iso", near_isometric(n, seed=n))):
             base, _ = timed(solvers["lap"], problem, repeat=20)
             rows = []
             for label, solver in solvers.items():
@@ -82,13 +102,16 @@ def main(argv: list[str] | None = None) -> None:
                     continue
                 if "rlt1" in label and n > RLT1_MAX:
                     continue
+                if "ilp" in label and n > ILP_MAX:
+                    continue
                 repeat = 5 if label in ("lap", "game") or (label == "exact" and n <= 6) else 1
                 sec, sol = timed(solver, problem, repeat)
                 rows.append((label, sec, sol))
             best = min(sol.objective for _, _, sol in rows)
             for label, sec, sol in rows:
                 gap = (sol.objective - best) / max(abs(best), 1e-12)
-                print(f"{n:>3} {case:<7} {label:<18} {sec:>9.4f} {sec / base:>9.1f} {sol.status:<9} {gap:>8.2%}",
+                path = sol.message.split(":")[0] if label.startswith("pulp") else ""
+                print(f"{n:>3} {case:<8} {label:<20} {sec:>9.4f} {sec / base:>9.1f} {sol.status:<9} {gap:>8.2%}  {path}",
                       flush=True)
 
 

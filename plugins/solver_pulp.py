@@ -260,8 +260,7 @@ _BUILDERS = {"glover": build_glover, "rlt1": build_rlt1}
 
 @dataclass(frozen=True, kw_only=True)
 class PulpSolver:
-    """The IQP solved to proven optimality: a combinatorial presolve, then an integer linear
-    program through PuLP for what the presolve leaves open (the default).
+    """The IQP to proven optimality: our presolve, then a PuLP ILP for the rest (the default).
 
     Paths, in order (the message of the solution names the one that closed the problem):
     ``trivial`` (no quadratic term: the linear assignment; or few enough assignments to

@@ -455,25 +455,33 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairS
         h = lin + mins.sum(axis=1)
     else:
         h = _gl_costs(wb, base, free, rows[seg], seg)
+    bound, chosen = _lap_bound(space, free, rows, seg, h)
+    return bound + const, chosen, h, seg, free
+
+
+def _lap_bound(space: PairSpace, free: NDArray[np.int64], rows: NDArray[np.int64], seg: NDArray[np.int64],
+               h: NDArray[np.float64]) -> tuple[float, NDArray[np.int64] | None]:
+    """The linear assignment over the free pairs' bound costs ``h``: (value, chosen pairs),
+    (inf, None) when none exists."""
     r_of = np.cumsum(np.r_[False, rows[1:] != rows[:-1]])  # (F,) free-row index
     present = np.zeros(space.m + 1, dtype=np.int64)
     present[space.cols[free] + 1] = 1
     n_cols = int(present.sum())
     if n_cols < seg.size:  # fewer free columns than free rows
-        return math.inf, None, h, seg, free
+        return math.inf, None
     c_of = np.cumsum(present)[space.cols[free]]
     mat = np.full((seg.size, n_cols), np.inf)
     mat[r_of, c_of] = h
     try:
         ri, ci = linear_sum_assignment(mat)
     except ValueError:  # no completion avoids a clash
-        return math.inf, None, h, seg, free
-    bound = const + float(mat[ri, ci].sum())
+        return math.inf, None
+    bound = float(mat[ri, ci].sum())
     if not np.isfinite(bound):
-        return math.inf, None, h, seg, free
+        return math.inf, None
     at = np.full(mat.shape, -1, dtype=np.int64)
     at[r_of, c_of] = np.arange(free.size)
-    return bound, free[at[ri, ci]], h, seg, free
+    return bound, free[at[ri, ci]]
 
 
 def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = None, *,
@@ -580,9 +588,8 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
                 return
             keep = np.isfinite(wb[p, free])
             keep[lo:hi] = False
-            child = free[keep]
             fixed[space.rows[p]] = p
-            visit(base + wb[p] + wb[:, p], child, g + float(base[p]), depth + 1)
+            visit(base + wb[p] + wb[:, p], free[keep], g + float(base[p]), depth + 1)
             fixed[space.rows[p]] = -1
             if best_val < math.inf and bound >= best_val - 1e-9 * max(1.0, abs(best_val)):
                 return
