@@ -64,21 +64,40 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--pairs", nargs="+", default=["cat1:cat0", "centaur1:centaur0", "dog1:dog0", "horse5:horse0"])
     ap.add_argument("--methods", nargs="+", default=list(METHODS))
+    ap.add_argument("--cache", default=None,
+                    help="prepared-shape cache to reuse (e.g. a `hiercorr bench --out` folder's cache)")
+    ap.add_argument("--manifest", default=None, help="take every pair of this manifest instead of --pairs")
     args = ap.parse_args()
     base = baseline_seconds()
     print(f"baseline: {base * 1e3:.2f} ms")
-    cache = tempfile.mkdtemp(prefix="hiercorr-bench-")
+    cache = args.cache or tempfile.mkdtemp(prefix="hiercorr-bench-")
     counter = PathCounter()
     solver_log = logging.getLogger("hiercorr.plugins.solver_pulp")
     solver_log.setLevel(logging.DEBUG)
     solver_log.addHandler(counter)
     stats: dict[str, list[tuple[float, int, float]]] = {m: [] for m in args.methods}
+    specs = []
     for spec in args.pairs:
         src, tgt = spec.split(":")
         cls = "".join(ch for ch in tgt if not ch.isdigit())
-        src_p, tgt_p = DATA / "meshes" / "tosca" / f"{src}.off", DATA / "meshes" / "tosca" / f"{tgt}.off"
+        specs.append((spec, DATA / "meshes" / "tosca" / f"{src}.off", DATA / "meshes" / "tosca" / f"{tgt}.off",
+                      DATA / "maps" / "tosca" / f"{cls}.sym.txt"))
+    if args.manifest:
+        from hiercorr.manifest import load_manifest
+
+        man = load_manifest(args.manifest)
+        specs = [(f"{p.source.name}:{p.target.name}", p.source.mesh, p.target.mesh, p.target.symmetry, p)
+                 for p in man.pairs]
+    else:
+        specs = [(*s, None) for s in specs]
+    for spec, src_p, tgt_p, sym_p, entry in specs:
         target = read_mesh(tgt_p)
-        sym = read_vertex_map(DATA / "maps" / "tosca" / f"{cls}.sym.txt")
+        sym = read_vertex_map(sym_p) if sym_p is not None else None
+        truth = None
+        if entry is not None:
+            from hiercorr.manifest import pair_ground_truth
+
+            truth, _ = pair_ground_truth(entry, read_mesh(src_p).n_vertices, target.n_vertices)
         for method in args.methods:
             pipe = Pipeline(METHODS[method], cache_dir=cache)
             a, b = pipe.prepare(src_p), pipe.prepare(tgt_p)
@@ -87,7 +106,8 @@ def main() -> None:
             result = pipe.match(a, b)
             secs = time.perf_counter() - t0
             c = result.correspondences
-            rep = evaluate(target, c.source, c.target, np.arange(a.original.n_vertices), target_symmetry=sym)
+            gt = np.arange(a.original.n_vertices) if truth is None else truth
+            rep = evaluate(target, c.source, c.target, gt, target_symmetry=sym)
             stats[method].append((rep.mean_error_normalized, len(result), secs))
             print(f"{spec:20s} {method:30s} err {rep.mean_error_normalized:.4f}  M {len(result):3d}  {secs:.3f} s")
     rows = []

@@ -56,6 +56,9 @@ ASCENT_ITERATIONS = 10
 NODE_ASCENT = 0
 """Default iterations of the same ascent on each node's subproblem."""
 
+PROBE_AFTER = 200
+"""Nodes branch and bound explores before it probes (drops pairs by their own bound)."""
+
 
 @dataclass(frozen=True, eq=False)
 class PairSpace:
@@ -375,24 +378,31 @@ def _ascent(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[np.i
 def drop_isolated_pairs(space: PairSpace) -> NDArray[np.bool_]:
     """Pairs that some feasible assignment could use, by a cheap test.
 
-    A pair is dropped when some other row has all its pairs in the same column (so no
-    completion exists); repeated until nothing changes.
+    A row left with one pair is forced to its column, so the other rows' pairs in that
+    column are dropped; repeated until nothing changes.
 
     Returns
     -------
     (P,) bool
         True for the pairs kept.
+
+    Raises
+    ------
+    SolverError
+        If some row loses every pair, or two forced rows want the same column.
     """
     keep = np.ones(space.size, dtype=bool)
     while True:
-        ok = keep.copy()
-        for i in range(space.n):
-            idx = np.flatnonzero(keep[space.starts[i]:space.starts[i + 1]]) + space.starts[i]
-            cols = np.unique(space.cols[idx])
-            if cols.size == 1:  # row i is forced to one column: others there are out
-                ok &= ~((space.cols == cols[0]) & (space.rows != i))
-            elif cols.size == 0:
-                raise SolverError(f"the IQP is infeasible: row {i} has no usable column left")
+        counts = np.bincount(space.rows[keep], minlength=space.n)
+        if np.any(counts == 0):
+            raise SolverError(f"the IQP is infeasible: row {int(np.argmin(counts))} has no usable column left")
+        forced = keep & (counts[space.rows] == 1)
+        owner = np.full(space.m, -1, dtype=np.int64)
+        owner[space.cols[forced]] = space.rows[forced]
+        if np.count_nonzero(owner >= 0) < np.count_nonzero(forced):
+            raise SolverError("the IQP is infeasible: two rows are forced to the same column")
+        o = owner[space.cols]
+        ok = keep & ((o < 0) | (o == space.rows))
         if np.array_equal(ok, keep):
             return keep
         keep = ok
@@ -484,9 +494,16 @@ def _lap_bound(space: PairSpace, free: NDArray[np.int64], rows: NDArray[np.int64
     return bound, free[at[ri, ci]]
 
 
+def _reindex(keep: NDArray[np.bool_], sel: NDArray[np.int64]) -> NDArray[np.int64]:
+    """``sel`` (pairs of the full space, all kept) as indices into the kept pairs."""
+    back = np.cumsum(keep) - 1
+    return back[np.asarray(sel, dtype=np.int64)]
+
+
 def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = None, *,
                      node_limit: int = 0, deadline: float = math.inf,
-                     ascent: int = ASCENT_ITERATIONS, node_ascent: int = NODE_ASCENT) -> BranchAndBoundResult:
+                     ascent: int = ASCENT_ITERATIONS, node_ascent: int = NODE_ASCENT,
+                     probe: bool = True) -> BranchAndBoundResult:
     """Depth-first branch and bound on the assignment with the Gilmore-Lawler bound.
 
     At a node some rows are fixed. Each free pair gets its linear cost, twice its weight with
@@ -509,6 +526,12 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
     ascent : int
         Iterations of :func:`reformulate` before the search (0: the plain Gilmore-Lawler
         bound on the problem as given).
+    node_ascent : int
+        Iterations of the same ascent on each node's subproblem.
+    probe : bool
+        With an incumbent and no proof within :data:`PROBE_AFTER` nodes, drop every pair
+        whose :func:`pair_lower_bounds` bound is not below the incumbent, and search again on
+        what is left (probing again while pairs go).
 
     Returns
     -------
@@ -520,6 +543,24 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         If no feasible assignment exists.
     """
     keep = drop_isolated_pairs(space)
+    if probe and incumbent is not None and keep.all() and space.n > 1:
+        # most problems close in a few nodes: try that before paying for probing
+        first = branch_and_bound(space, incumbent, node_limit=min(PROBE_AFTER, node_limit or PROBE_AFTER),
+                                 deadline=deadline, ascent=ascent, node_ascent=node_ascent, probe=False)
+        if first.proven or first.stopped_by == "time" or (node_limit and first.nodes >= node_limit):
+            return first
+        # probing: a pair whose own bound is above the incumbent is in no better solution;
+        # fewer pairs make every later bound tighter (repeated while it drops pairs)
+        incumbent, value = first.sel, first.value
+        keep = pair_lower_bounds(space, ascent) < value - 1e-9 * max(1.0, abs(value))
+        keep[np.asarray(incumbent)] = True
+        rest = branch_and_bound(restrict(space, keep) if not keep.all() else space,
+                                _reindex(keep, incumbent), node_limit=max(node_limit - first.nodes, 1) if node_limit else 0,
+                                deadline=deadline, ascent=ascent, node_ascent=node_ascent, probe=not keep.all())
+        idx = np.flatnonzero(keep)
+        return BranchAndBoundResult(sel=idx[rest.sel], value=rest.value, proven=rest.proven,
+                                    nodes=first.nodes + rest.nodes, root_bound=max(first.root_bound, rest.root_bound),
+                                    stopped_by=rest.stopped_by)
     if not keep.all():
         idx = np.flatnonzero(keep)
         back = np.full(space.size, -1, dtype=np.int64)
@@ -528,7 +569,7 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         if incumbent is not None and np.all(back[np.asarray(incumbent)] >= 0):
             start = back[np.asarray(incumbent)]
         res = branch_and_bound(restrict(space, keep), start, node_limit=node_limit, deadline=deadline,
-                               ascent=ascent, node_ascent=node_ascent)
+                               ascent=ascent, node_ascent=node_ascent, probe=probe)
         if incumbent is not None and start is None and space.value(np.asarray(incumbent)) <= res.value:
             return BranchAndBoundResult(sel=np.array(incumbent, dtype=np.int64), value=space.value(np.asarray(incumbent)),
                                         proven=res.proven, nodes=res.nodes, root_bound=res.root_bound,
