@@ -205,3 +205,16 @@ def test_the_highs_banner_is_not_printed() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "done", out.stdout
     assert "HiGHS" not in out.stderr
+
+
+def test_forced_rows_remove_their_column_elsewhere() -> None:
+    allowed = np.array([[True, False, False], [True, True, False], [False, True, True]])
+    problem = IQPProblem(linear=np.zeros((3, 3)), dist_a=np.ones((3, 3)), dist_b=np.ones((3, 3)), alpha=1.0,
+                         allowed=allowed)
+    space = pair_space(problem)
+    keep = drop_isolated_pairs(space)  # row 0 forces column 0, then row 1 column 1, row 2 column 2
+    assert [(int(r), int(c)) for r, c in zip(space.rows[keep], space.cols[keep])] == [(0, 0), (1, 1), (2, 2)]
+    clash = IQPProblem(linear=np.zeros((2, 3)), dist_a=np.ones((2, 2)), dist_b=np.ones((3, 3)), alpha=1.0,
+                       allowed=np.array([[True, False, False], [True, False, False]]))
+    with pytest.raises(SolverError, match="infeasible"):
+        drop_isolated_pairs(pair_space(clash))

@@ -357,15 +357,16 @@ def _ascent(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[np.i
     ``rows`` sorted, ``seg`` the start of each row's run (at least two rows)."""
     n = seg.size
     const = 0.0
+    run = _row_starts(rows)[1]
     clash = ~np.isfinite(c)
     same_row = rows[:, None] == rows[None, :]
     for _ in range(iterations):
         mins = np.minimum.reduceat(c, seg, axis=1)  # (P, n); 0 in the own row
-        resid = c - mins[:, np.cumsum(np.r_[0, rows[1:] != rows[:-1]])]
+        resid = c - mins[:, run]
         h = lin + mins.sum(axis=1)
         u = np.minimum.reduceat(h, seg)
         const += float(u.sum())
-        red = h - np.repeat(u, np.diff(np.r_[seg, rows.size]))
+        red = h - u[run]
         resid[clash] = 0.0
         c = 0.5 * (resid + resid.T)
         c += (red / (n - 1))[:, None]
@@ -419,6 +420,17 @@ def restrict(space: PairSpace, keep: NDArray[np.bool_]) -> PairSpace:
                      w=space.w[np.ix_(idx, idx)], starts=starts)
 
 
+def _row_starts(rows: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """For pairs sorted by row: the start of each row's run, and each pair's run index."""
+    change = np.empty(rows.size, dtype=bool)
+    if rows.size:
+        change[0] = True
+        np.not_equal(rows[1:], rows[:-1], out=change[1:])
+    run = np.cumsum(change)
+    run -= 1
+    return np.flatnonzero(change), run
+
+
 def _gl_costs(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[np.int64],
               free_rows: NDArray[np.int64], seg: NDArray[np.int64]) -> NDArray[np.float64]:
     """Gilmore-Lawler cost of each free pair: its cost with the fixed rows (``base``) plus, for
@@ -444,7 +456,7 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairS
     if free.size == 0:
         return math.inf, None, np.zeros(0), empty, free
     rows = space.rows[free]
-    seg = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+    seg, run = _row_starts(rows)
     if seg.size < n_free_rows:
         return math.inf, None, np.zeros(0), empty, free
     const = 0.0
@@ -457,7 +469,7 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairS
             free, sub, rows = free[ok], sub[np.ix_(ok, ok)], rows[ok]
             if free.size == 0:
                 return math.inf, None, np.zeros(0), empty, free
-            seg = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+            seg, run = _row_starts(rows)
             if seg.size < n_free_rows:
                 return math.inf, None, np.zeros(0), empty, free
         const, lin, c = _ascent(sub, base[free], rows, seg, ascent)
@@ -465,15 +477,14 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairS
         h = lin + mins.sum(axis=1)
     else:
         h = _gl_costs(wb, base, free, rows[seg], seg)
-    bound, chosen = _lap_bound(space, free, rows, seg, h)
+    bound, chosen = _lap_bound(space, free, run, seg, h)
     return bound + const, chosen, h, seg, free
 
 
-def _lap_bound(space: PairSpace, free: NDArray[np.int64], rows: NDArray[np.int64], seg: NDArray[np.int64],
+def _lap_bound(space: PairSpace, free: NDArray[np.int64], r_of: NDArray[np.int64], seg: NDArray[np.int64],
                h: NDArray[np.float64]) -> tuple[float, NDArray[np.int64] | None]:
-    """The linear assignment over the free pairs' bound costs ``h``: (value, chosen pairs),
-    (inf, None) when none exists."""
-    r_of = np.cumsum(np.r_[False, rows[1:] != rows[:-1]])  # (F,) free-row index
+    """The linear assignment over the free pairs' bound costs ``h`` (``r_of``: each free pair's
+    free-row index): (value, chosen pairs), (inf, None) when none exists."""
     present = np.zeros(space.m + 1, dtype=np.int64)
     present[space.cols[free] + 1] = 1
     n_cols = int(present.sum())
@@ -613,7 +624,7 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
                 return
         if seg.size == 1:
             return  # one free row: the bound's assignment is the best leaf
-        counts = np.diff(np.r_[seg, free.size])
+        counts = np.diff(seg, append=free.size)
         # fail first: the free row whose second-cheapest pair is dearest (chosen against the
         # fewest-pairs and largest-regret rules on the TOSCA leaf problems: docs/benchmarks.md)
         hs = np.where(np.isfinite(h), h, np.inf)
