@@ -302,11 +302,11 @@ class PulpSolver:
     name: ClassVar[str] = "pulp"
     linearization: str = "glover"
     backend: str = "auto"
-    time_limit: float = 2.0
+    time_limit: float = 10.0
     mip_gap: float = 1e-6
     node_limit: int = 0
     enumerate_below: int = 720
-    presolve_nodes: int = 100_000
+    presolve_nodes: int = 50_000
 
     def __post_init__(self) -> None:
         check_int(self.name, "enumerate_below", self.enumerate_below, low=0, high=ENUMERATION_LIMIT)

@@ -56,9 +56,6 @@ ASCENT_ITERATIONS = 10
 NODE_ASCENT = 0
 """Default iterations of the same ascent on each node's subproblem."""
 
-PROBE_AFTER = 200
-"""Nodes branch and bound explores before it probes (drops pairs by their own bound)."""
-
 
 @dataclass(frozen=True, eq=False)
 class PairSpace:
@@ -505,16 +502,9 @@ def _lap_bound(space: PairSpace, free: NDArray[np.int64], r_of: NDArray[np.int64
     return bound, free[at[ri, ci]]
 
 
-def _reindex(keep: NDArray[np.bool_], sel: NDArray[np.int64]) -> NDArray[np.int64]:
-    """``sel`` (pairs of the full space, all kept) as indices into the kept pairs."""
-    back = np.cumsum(keep) - 1
-    return back[np.asarray(sel, dtype=np.int64)]
-
-
 def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = None, *,
                      node_limit: int = 0, deadline: float = math.inf,
-                     ascent: int = ASCENT_ITERATIONS, node_ascent: int = NODE_ASCENT,
-                     probe: bool = True) -> BranchAndBoundResult:
+                     ascent: int = ASCENT_ITERATIONS, node_ascent: int = NODE_ASCENT) -> BranchAndBoundResult:
     """Depth-first branch and bound on the assignment with the Gilmore-Lawler bound.
 
     At a node some rows are fixed. Each free pair gets its linear cost, twice its weight with
@@ -539,10 +529,6 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         bound on the problem as given).
     node_ascent : int
         Iterations of the same ascent on each node's subproblem.
-    probe : bool
-        With an incumbent and no proof within :data:`PROBE_AFTER` nodes, drop every pair
-        whose :func:`pair_lower_bounds` bound is not below the incumbent, and search again on
-        what is left (probing again while pairs go).
 
     Returns
     -------
@@ -554,24 +540,6 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         If no feasible assignment exists.
     """
     keep = drop_isolated_pairs(space)
-    if probe and incumbent is not None and keep.all() and space.n > 1:
-        # most problems close in a few nodes: try that before paying for probing
-        first = branch_and_bound(space, incumbent, node_limit=min(PROBE_AFTER, node_limit or PROBE_AFTER),
-                                 deadline=deadline, ascent=ascent, node_ascent=node_ascent, probe=False)
-        if first.proven or first.stopped_by == "time" or (node_limit and first.nodes >= node_limit):
-            return first
-        # probing: a pair whose own bound is above the incumbent is in no better solution;
-        # fewer pairs make every later bound tighter (repeated while it drops pairs)
-        incumbent, value = first.sel, first.value
-        keep = pair_lower_bounds(space, ascent) < value - 1e-9 * max(1.0, abs(value))
-        keep[np.asarray(incumbent)] = True
-        rest = branch_and_bound(restrict(space, keep) if not keep.all() else space,
-                                _reindex(keep, incumbent), node_limit=max(node_limit - first.nodes, 1) if node_limit else 0,
-                                deadline=deadline, ascent=ascent, node_ascent=node_ascent, probe=not keep.all())
-        idx = np.flatnonzero(keep)
-        return BranchAndBoundResult(sel=idx[rest.sel], value=rest.value, proven=rest.proven,
-                                    nodes=first.nodes + rest.nodes, root_bound=max(first.root_bound, rest.root_bound),
-                                    stopped_by=rest.stopped_by)
     if not keep.all():
         idx = np.flatnonzero(keep)
         back = np.full(space.size, -1, dtype=np.int64)
@@ -580,7 +548,7 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         if incumbent is not None and np.all(back[np.asarray(incumbent)] >= 0):
             start = back[np.asarray(incumbent)]
         res = branch_and_bound(restrict(space, keep), start, node_limit=node_limit, deadline=deadline,
-                               ascent=ascent, node_ascent=node_ascent, probe=probe)
+                               ascent=ascent, node_ascent=node_ascent)
         if incumbent is not None and start is None and space.value(np.asarray(incumbent)) <= res.value:
             return BranchAndBoundResult(sel=np.array(incumbent, dtype=np.int64), value=space.value(np.asarray(incumbent)),
                                         proven=res.proven, nodes=res.nodes, root_bound=res.root_bound,
