@@ -302,7 +302,7 @@ class PulpSolver:
     name: ClassVar[str] = "pulp"
     linearization: str = "glover"
     backend: str = "auto"
-    time_limit: float = 10.0
+    time_limit: float = 2.0
     mip_gap: float = 1e-6
     node_limit: int = 0
     enumerate_below: int = 720
