@@ -3,7 +3,8 @@
 For TOSCA pose pairs (simplified to 10k vertices, 100 Harris keypoints, as in the paper) each
 method matches the same prepared shapes; the table gives the mean normalised geodesic error
 (Eq. 14), M and the matching time (preparation excluded), also as a ratio to the in-process
-baseline and to ``hierarchical + game`` in the same run. Run:
+baseline and to the game-theoretic comparator (``flat + game``; ``hierarchical + game`` when
+the flat one is not run) in the same run. Run:
 ``.venv/bin/python benchmarks/bench_matching.py [--pairs cat1:cat0 ...]``.
 Issue 13's goals: the default >= 5x faster than the game comparator, <= 0.03 s a pair.
 
@@ -111,7 +112,7 @@ def main() -> None:
             stats[method].append((rep.mean_error_normalized, len(result), secs))
             print(f"{spec:20s} {method:30s} err {rep.mean_error_normalized:.4f}  M {len(result):3d}  {secs:.3f} s")
     rows = []
-    game = stats.get("hierarchical + game")
+    game = stats.get("flat + game") or stats.get("hierarchical + game")  # the comparator, if it ran
     for method, vals in stats.items():
         err, m, secs = (np.mean([v[i] for v in vals]) for i in range(3))
         med = float(np.median([v[2] for v in vals]))
@@ -119,7 +120,7 @@ def main() -> None:
         rows.append([method, float(err), float(m), float(secs), med, float(med / base), vs_game])
     print()
     print(table(["method", "mean error / sqrt(area)", "M", "mean matching s", "median matching s",
-                 "median / baseline", "median time / hierarchical + game"], rows))
+                 "median / baseline", "median time / game (flat if run)"], rows))
     print()
     print("IQPs of the default solver, by the path that closed them:")
     print(counter.table())

@@ -43,6 +43,9 @@ __all__ = [
     "BranchAndBoundResult",
     "branch_and_bound",
     "pair_lower_bounds",
+    "reformulate",
+    "drop_isolated_pairs",
+    "restrict",
 ]
 
 log = logging.getLogger(__name__)
@@ -505,7 +508,8 @@ def _lap_bound(space: PairSpace, free: NDArray[np.int64], r_of: NDArray[np.int64
 def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = None, *,
                      node_limit: int = 0, deadline: float = math.inf,
                      ascent: int = ASCENT_ITERATIONS, node_ascent: int = NODE_ASCENT) -> BranchAndBoundResult:
-    """Depth-first branch and bound on the assignment with the Gilmore-Lawler bound.
+    """Depth-first branch and bound on the assignment with the Gilmore-Lawler bound of the
+    :func:`reformulate` form of the objective (same value for every feasible assignment).
 
     At a node some rows are fixed. Each free pair gets its linear cost, twice its weight with
     the fixed pairs, and, for every other free row, its cheapest compatible quadratic partner
