@@ -17,6 +17,7 @@ from hiercorr.meshio import (
     largest_component,
     read_mesh,
     read_vertex_map,
+    SIMPLIFY_TOLERANCE,
     simplify_mesh,
     write_mesh,
     write_vertex_map,
@@ -284,7 +285,7 @@ def test_simplify_tosca_cat_with_maps():
     assert m.n_vertices == 27894
     vm = simplify_mesh(m, 10000)
     s = vm.mesh
-    assert abs(s.n_vertices - 10000) <= 1000
+    assert abs(s.n_vertices - 10000) <= SIMPLIFY_TOLERANCE * 10000
     assert s.n_components == 1
     assert s.area == pytest.approx(m.area, rel=0.02)
     scale = np.sqrt(m.area)
@@ -295,6 +296,39 @@ def test_simplify_tosca_cat_with_maps():
     # the maps are consistent: going out and back lands near where one started
     back = m.vertices[vm.to_input[vm.from_input]]
     assert np.median(np.linalg.norm(back - m.vertices, axis=1)) < 0.005 * scale
+
+
+def _grid_with_holes(n: int = 60) -> Mesh:
+    """A wavy open square of (n+1)^2 vertices with square holes: boundary and genus-free
+    topology unlike a closed shape's, so the Euler face budget must account for the boundary."""
+    xs, ys = np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1))
+    z = 0.1 * np.sin(6 * xs) * np.cos(5 * ys)
+    v = np.column_stack([xs.ravel(), ys.ravel(), z.ravel()])
+    faces = []
+    for i in range(n):
+        for j in range(n):
+            if 10 <= i < 20 and 10 <= j < 20 or 35 <= i < 50 and 30 <= j < 38:
+                continue  # holes
+            a, b, c, d = i * (n + 1) + j, i * (n + 1) + j + 1, (i + 1) * (n + 1) + j, (i + 1) * (n + 1) + j + 1
+            faces += [(a, b, d), (a, d, c)]
+    f = np.array(faces, dtype=np.int64)
+    used = np.unique(f)
+    remap = np.full(v.shape[0], -1, dtype=np.int64)
+    remap[used] = np.arange(used.size)
+    return Mesh(v[used], remap[f])
+
+
+@pytest.mark.parametrize("target", [400, 1500])
+def test_simplify_open_mesh_lands_within_tolerance_and_is_deterministic(target):
+    m = _grid_with_holes()
+    vm = simplify_mesh(m, target)
+    assert abs(vm.mesh.n_vertices - target) <= SIMPLIFY_TOLERANCE * target
+    again = simplify_mesh(Mesh(m.vertices.copy(), m.faces.copy()), target)
+    np.testing.assert_array_equal(again.mesh.vertices, vm.mesh.vertices)
+    np.testing.assert_array_equal(again.mesh.faces, vm.mesh.faces)
+    np.testing.assert_array_equal(again.to_input, vm.to_input)
+    np.testing.assert_array_equal(again.from_input, vm.from_input)
+    assert vm.to_input.shape == (vm.mesh.n_vertices,) and vm.from_input.shape == (m.n_vertices,)
 
 
 # -- vertex map files --------------------------------------------------------------------------

@@ -241,3 +241,22 @@ def test_singular_factorisation_becomes_spectral_error(monkeypatch: pytest.Monke
     v, f = icosphere(1)
     with pytest.raises(SpectralError, match="could not be factorised"):
         eigenpairs(v, f, 6)
+
+
+def test_tuned_arpack_settings_match_machine_precision_solve(sphere_spectrum) -> None:
+    """The default basis size gives the eigenpairs of scipy's own default (ncv = 2k + 1), on a
+    sphere whose repeated eigenvalues a loose tolerance would miss."""
+    v, f, s = sphere_spectrum
+    exact = eigenpairs(v, f, 16, ncv=33, tol=0.0)
+    np.testing.assert_allclose(s.eigenvalues, exact.eigenvalues, rtol=1e-9, atol=1e-10)
+    # the same subspaces: |phi_tuned^T M phi_exact| is orthogonal (eigenspaces may rotate)
+    cross = s.eigenvectors.T @ (s.mass[:, None] * exact.eigenvectors)
+    np.testing.assert_allclose(np.linalg.svd(cross, compute_uv=False), 1.0, atol=1e-8)
+    assert spectral.default_ncv(100) == 151 and spectral.default_ncv(4) == 20
+
+
+def test_bad_arpack_settings_raise() -> None:
+    v, f = random_hull(3, n=200)
+    for kwargs in ({"ncv": 1}, {"ncv": 2.5}, {"tol": -1.0}, {"tol": float("nan")}):
+        with pytest.raises(ConfigError):
+            eigenpairs(v, f, 4, **kwargs)

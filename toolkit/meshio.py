@@ -683,14 +683,41 @@ def largest_component(mesh: Mesh) -> VertexMap:
     return _submesh_map(mesh, mesh.vertices, faces, ids, report)
 
 
+SIMPLIFY_TOLERANCE = 0.10
+"""Relative distance of :func:`simplify_mesh`'s vertex count from its target within which one
+decimation pass is accepted. The face budget from Euler's formula lands within 0.1 % on closed
+TOSCA shapes (cat0 27,894 -> 10,002 vertices at a 10,000 target); a second, corrected pass runs
+only when the first misses by more than this (the old loop ran up to six passes to reach 2 %:
+a quadric decimation of cat0 costs 0.55 s, a tenth of its preparation)."""
+
+
+def _face_budget(mesh: Mesh, target: int) -> int:
+    """Triangles that a mesh of ``target`` vertices with ``mesh``'s topology has (Euler).
+
+    ``V - E + F = chi`` and ``2 E = 3 F + B`` (``B`` boundary edges) give
+    ``F = 2 V - 2 chi - B``; ``chi`` is kept by decimation and the boundary, a curve, shrinks
+    with the square root of the vertex ratio.
+    """
+    f = mesh.faces
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    keys = e[:, 0] * np.int64(mesh.n_vertices) + e[:, 1]
+    _, counts = np.unique(keys[e[:, 0] != e[:, 1]], return_counts=True)
+    chi = mesh.n_vertices - counts.size + mesh.n_faces
+    boundary = int(np.count_nonzero(counts == 1)) * np.sqrt(target / mesh.n_vertices)
+    return max(int(round(2 * target - 2 * chi - boundary)), 4)
+
+
 def simplify_mesh(mesh: Mesh, target_vertices: int) -> VertexMap:
     """Simplify ``mesh`` to about ``target_vertices`` vertices by quadric edge collapse.
 
-    Uses Open3D's ``simplify_quadric_decimation`` (Garland & Heckbert) with a face budget of
-    about twice the vertex target, corrected up to five times until the vertex count is within
-    2 % of the target, then :func:`clean_mesh` on the result. Maps are by nearest neighbour:
-    ``to_input`` sends each output vertex to the nearest input vertex, ``from_input`` each
-    input vertex to the nearest output vertex.
+    Uses Open3D's ``simplify_quadric_decimation`` (Garland & Heckbert) once, with the face
+    budget that Euler's formula gives for the target on the mesh's own topology (Euler
+    characteristic, boundary length); only if the vertex count then misses the target by more
+    than :data:`SIMPLIFY_TOLERANCE` (10 %) is the budget corrected by the observed ratio and
+    the decimation run a second time. Then :func:`clean_mesh` on the result. Deterministic:
+    the same mesh gives the same output. Maps are by nearest neighbour: ``to_input`` sends each
+    output vertex to the nearest input vertex, ``from_input`` each input vertex to the nearest
+    output vertex.
 
     Parameters
     ----------
@@ -718,25 +745,18 @@ def simplify_mesh(mesh: Mesh, target_vertices: int) -> VertexMap:
         o3d.utility.Vector3dVector(np.array(mesh.vertices)),
         o3d.utility.Vector3iVector(np.array(mesh.faces, dtype=np.int32)),
     )
-    # Euler: F ~ 2 V on a closed surface; correct the ratio from what each attempt gave.
-    ratio = mesh.n_faces / max(mesh.n_vertices, 1)
-    best: tuple[float, NDArray[np.float64], NDArray[np.int64]] | None = None
-    budget = int(round(ratio * target))
-    for attempt in range(6):
+    budget = _face_budget(mesh, target)
+    for attempt in range(2):
         with _quiet_open3d():
-            out = src.simplify_quadric_decimation(target_number_of_triangles=max(budget, 4))
+            out = src.simplify_quadric_decimation(target_number_of_triangles=budget)
             out.remove_unreferenced_vertices()
         ov = np.asarray(out.vertices, dtype=np.float64)
         of = np.asarray(out.triangles, dtype=np.int64)
-        off = abs(ov.shape[0] - target) / target
-        log.debug("simplify_mesh attempt %d: %d faces -> %d vertices (target %d)",
+        log.debug("simplify_mesh pass %d: %d faces -> %d vertices (target %d)",
                   attempt, budget, ov.shape[0], target)
-        if best is None or off < best[0]:
-            best = (off, ov, of)
-        if off <= 0.02 or ov.shape[0] == 0:
+        if abs(ov.shape[0] - target) <= SIMPLIFY_TOLERANCE * target or ov.shape[0] == 0 or attempt:
             break
-        budget = int(round(budget * target / max(ov.shape[0], 1)))
-    _, ov, of = best  # type: ignore[misc]  # the loop ran at least once
+        budget = max(int(round(budget * target / ov.shape[0])), 4)
     simplified = _make_mesh(Path("<simplified>"), ov, of)
     cleaned = clean_mesh(simplified)
     out_mesh = cleaned.mesh

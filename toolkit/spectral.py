@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from threadpoolctl import threadpool_limits
 
 from .errors import HiercorrError, InvalidMeshError
-from .params import check_int
+from .params import check_float, check_int
 from .results import Spectrum
 
 __all__ = [
@@ -31,6 +31,8 @@ __all__ = [
     "mass_matrix",
     "eigenpairs",
     "DENSE_MAX_VERTICES",
+    "ARPACK_TOL",
+    "default_ncv",
 ]
 
 log = logging.getLogger(__name__)
@@ -43,6 +45,26 @@ _SHIFT_FACTOR = 1e-6
 """The shift-invert shift is ``-_SHIFT_FACTOR * median(diag(L) / mass)``: slightly negative,
 so ``L - sigma M`` is positive definite, and proportional to the mesh's own eigenvalue scale so
 that scaling a mesh scales every step of the computation the same way."""
+
+
+ARPACK_TOL = 0.0
+"""ARPACK's relative accuracy of the Ritz values: 0, machine precision (scipy's default).
+A looser 1e-8 was 0.77-0.90x the time on TOSCA cat0, centaur0, horse0, gorilla1 at 10k
+vertices, k = 100 (eigenvalues and HKS/WKS equal to 2e-10), but on the 2,562-vertex icosphere
+it misses one copy of the 7-fold eigenvalue l = 3 and returns l = 4's 19.87 in its place:
+symmetric shapes have repeated eigenvalues, and a missing eigenpair changes every
+descriptor; so the tolerance stays exact."""
+
+
+def default_ncv(k: int) -> int:
+    """ARPACK's Lanczos basis size for ``k`` eigenpairs: ``max(3 k // 2 + 1, 20)``.
+
+    scipy's default is ``max(2 k + 1, 20)``. On TOSCA cat0 at 10k vertices, k = 100, tol 0
+    (``benchmarks/bench_eigenpairs.py``, median of three interleaved rounds) a basis of 150
+    took 0.85x scipy's time and 120 0.96x: fewer Lanczos vectors make each restart cheaper
+    but need more restarts; the eigenvalues agree to 4e-15 of the largest.
+    """
+    return max(3 * k // 2 + 1, 20)
 
 
 class SpectralError(HiercorrError, RuntimeError):
@@ -166,7 +188,8 @@ def _m_orthonormalise(phi: NDArray[np.float64], mass: NDArray[np.float64]) -> ND
     return scipy.linalg.solve_triangular(r, phi.T, trans="T", lower=False).T
 
 
-def eigenpairs(vertices: ArrayLike, faces: ArrayLike, k: int) -> Spectrum:
+def eigenpairs(vertices: ArrayLike, faces: ArrayLike, k: int, *, ncv: int | None = None,
+               tol: float = ARPACK_TOL) -> Spectrum:
     """The ``k`` smallest eigenpairs of ``L phi = lambda M phi`` (cotangent ``L``, lumped ``M``).
 
     Parameters
@@ -177,6 +200,12 @@ def eigenpairs(vertices: ArrayLike, faces: ArrayLike, k: int) -> Spectrum:
         Triangles as vertex indices.
     k : int
         Number of eigenpairs, >= 1. If ``k >= n`` it is clamped to ``n - 1`` with a warning.
+    ncv : int, optional
+        ARPACK's Lanczos basis size (sparse path only), clamped to ``[k + 1, n - 1]``; None
+        takes :func:`default_ncv`.
+    tol : float, default :data:`ARPACK_TOL` (0)
+        ARPACK's relative accuracy of the Ritz values (sparse path only); 0 is machine
+        precision. A looser value can miss copies of repeated eigenvalues.
 
     Returns
     -------
@@ -204,6 +233,9 @@ def eigenpairs(vertices: ArrayLike, faces: ArrayLike, k: int) -> Spectrum:
     vertices are solved densely. The result is deterministic for a given input.
     """
     k = check_int("eigenpairs", "k", k, low=1)
+    if ncv is not None:
+        ncv = check_int("eigenpairs", "ncv", ncv, low=2)
+    tol = check_float("eigenpairs", "tol", tol, low=0.0)
     v, f = _check_arrays(vertices, faces)
     n = v.shape[0]
     if n < 3:
@@ -224,17 +256,20 @@ def eigenpairs(vertices: ArrayLike, faces: ArrayLike, k: int) -> Spectrum:
         if n <= DENSE_MAX_VERTICES:
             lam, phi = scipy.linalg.eigh(L.toarray(), np.diag(mass), subset_by_index=[0, k - 1])
         else:
-            lam, phi = _eigsh_shift_invert(L, mass, k)
-    order = np.argsort(lam, kind="stable")
-    lam, phi = lam[order], phi[:, order]
-    phi = _fix_signs(_m_orthonormalise(phi, mass))
+            basis = default_ncv(k) if ncv is None else ncv
+            lam, phi = _eigsh_shift_invert(L, mass, k, ncv=min(max(basis, k + 1), n - 1), tol=tol)
+        order = np.argsort(lam, kind="stable")
+        lam, phi = lam[order], phi[:, order]
+        # inside the one-thread limit too: on a loaded machine a threaded BLAS made this
+        # (n, k) x (k, n) product take 0.6 s at n = 10k, k = 100 (20 ms on one thread)
+        phi = _fix_signs(_m_orthonormalise(phi, mass))
     lam = np.clip(lam, 0.0, None)
     log.debug("eigenpairs: n=%d k=%d lambda in [%.3g, %.3g]", n, k, lam[0], lam[-1])
     return Spectrum(eigenvalues=lam, eigenvectors=phi, mass=mass)
 
 
-def _eigsh_shift_invert(L: sp.csr_matrix, mass: NDArray[np.float64],
-                        k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _eigsh_shift_invert(L: sp.csr_matrix, mass: NDArray[np.float64], k: int, *, ncv: int,
+                        tol: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """ARPACK shift-invert solve of ``L phi = lambda diag(mass) phi`` near a small negative shift."""
     n = L.shape[0]
     scale = float(np.median(L.diagonal() / mass))
@@ -247,7 +282,8 @@ def _eigsh_shift_invert(L: sp.csr_matrix, mass: NDArray[np.float64],
         raise SpectralError(f"the shifted Laplacian L - sigma M (sigma={sigma:.3g}) could not be factorised: {exc}") from None
     op_inv = spla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
     try:
-        lam, phi = spla.eigsh(L, k=k, M=M, sigma=sigma, which="LM", v0=v0, OPinv=op_inv)
+        lam, phi = spla.eigsh(L, k=k, M=M, sigma=sigma, which="LM", v0=v0, OPinv=op_inv,
+                               ncv=ncv, tol=tol)
     except spla.ArpackNoConvergence as exc:
         raise SpectralError(
             f"ARPACK did not converge: {len(exc.eigenvalues)} of {k} eigenpairs found for a mesh "
