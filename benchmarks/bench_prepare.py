@@ -38,7 +38,7 @@ def main() -> None:
     if args.raw:
         from _common import DATA
 
-        from hiercorr.meshio import read_mesh
+        from hiercorr.meshfiles import read_mesh
 
         mesh = read_mesh(DATA / "meshes" / "tosca" / "cat0.off")
         t0 = time.perf_counter()
