@@ -9,8 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
+from hiercorr.consistency import ConsistencyParams
 from hiercorr.hookspecs import hookimpl
-from hiercorr.matching import MatchWeights, match_flat, match_trees
+from hiercorr.matching import Frames, MatchWeights, match_flat, match_trees
 from hiercorr.params import check_bool, check_float, check_int
 from hiercorr.results import KeypointMatches
 
@@ -22,12 +23,26 @@ __all__ = ["HierarchicalMatcher", "FlatMatcher"]
 
 
 def _check_common(owner: str, leaf_alpha: float, leaf_beta: float, n_candidates: int,
-                  normalize_descriptors: bool, max_distortion: float) -> None:
+                  normalize_descriptors: bool, max_distortion: float, consistency: bool,
+                  trust_geodesic: float, trust_orientation: float) -> None:
+    check_bool(owner, "consistency", consistency)
+    check_float(owner, "trust_geodesic", trust_geodesic, low=0.0)
+    check_float(owner, "trust_orientation", trust_orientation, low=0.0)
     check_float(owner, "leaf_alpha", leaf_alpha, low=0.0)
     check_float(owner, "leaf_beta", leaf_beta, low=0.0)
     check_int(owner, "n_candidates", n_candidates, low=1)
     check_bool(owner, "normalize_descriptors", normalize_descriptors)
     check_float(owner, "max_distortion", max_distortion, low=0.0)
+
+
+def _frames(shape: "PreparedShape") -> Frames | None:
+    return (shape.directions, shape.normals) if shape.has_orientation else None  # type: ignore[return-value]
+
+
+def _consistency(on: bool, trust_geodesic: float, trust_orientation: float) -> ConsistencyParams | None:
+    return ConsistencyParams(max_geodesic=trust_geodesic, max_orientation=trust_orientation) if on else None
+
+
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,6 +82,22 @@ class HierarchicalMatcher:
         A leaf match takes the target's keypoints from the region this many levels above the
         matched target node: 0 is the paper's method (the node itself); 1 (the parent) lets a
         source region that spans two target regions still find all its keypoints.
+    orientation_weight : float
+        Weight of the surface-orientation terms (issue 11) in the IQPs of Eq. 10 and 13 and
+        against the anchors: what tells the left leg from the right one; 0 is the paper's
+        method (blind to reflections). Needs prepared shapes with orientation frames.
+    n_references : int
+        Matched anchor pairs (nearest the node being matched) that orientation is measured
+        against.
+    consistency : bool
+        After the matching, drop the pairs that disagree with the consensus of the others
+        (geodesic and orientation distortion) and match every remaining keypoint against the
+        trusted pairs (:func:`hiercorr.consistency.refine_pairs`); False is the paper's method.
+    trust_geodesic : float
+        A pair is trusted (and a new pair accepted) when its geodesic distortion against the
+        trusted pairs is at most this (unit-area units).
+    trust_orientation : float
+        ... and its mean orientation distortion (triple orientations, in [0, 2]) at most this.
     """
 
     name: ClassVar[str] = "hierarchical"
@@ -80,15 +111,23 @@ class HierarchicalMatcher:
     max_distortion: float = 0.0
     anchor_weight: float = 1.0
     leaf_scope: int = 1
+    orientation_weight: float = 1.0
+    n_references: int = 8
+    consistency: bool = True
+    trust_geodesic: float = 0.05
+    trust_orientation: float = 0.3
 
     def __post_init__(self) -> None:
         check_float(self.name, "anchor_weight", self.anchor_weight, low=0.0)
+        check_float(self.name, "orientation_weight", self.orientation_weight, low=0.0)
+        check_int(self.name, "n_references", self.n_references, low=1)
         check_int(self.name, "leaf_scope", self.leaf_scope, low=0)
         check_float(self.name, "alpha", self.alpha, low=0.0)
         check_float(self.name, "beta", self.beta, low=0.0)
         check_float(self.name, "gamma", self.gamma, low=0.0)
         _check_common(self.name, self.leaf_alpha, self.leaf_beta, self.n_candidates,
-                      self.normalize_descriptors, self.max_distortion)
+                      self.normalize_descriptors, self.max_distortion, self.consistency,
+                      self.trust_geodesic, self.trust_orientation)
 
     def weights(self) -> MatchWeights:
         """The parameters as :class:`hiercorr.matching.MatchWeights`."""
@@ -97,7 +136,10 @@ class HierarchicalMatcher:
                             n_candidates=self.n_candidates,
                             normalize_descriptors=self.normalize_descriptors,
                             max_distortion=self.max_distortion, anchor_weight=self.anchor_weight,
-                            leaf_scope=self.leaf_scope)
+                            leaf_scope=self.leaf_scope, orientation_weight=self.orientation_weight,
+                            n_references=self.n_references,
+                            consistency=_consistency(self.consistency, self.trust_geodesic,
+                                                     self.trust_orientation))
 
     def match(self, source: "PreparedShape", target: "PreparedShape",
               solver: "IQPSolver") -> KeypointMatches:
@@ -111,7 +153,8 @@ class HierarchicalMatcher:
         return match_trees(source.tree, target.tree, source.geodesics, target.geodesics,
                            source.point_descriptors.values, target.point_descriptors.values,
                            source.region_descriptors.values, target.region_descriptors.values,
-                           solver.solve, self.weights())
+                           solver.solve, self.weights(), frames_s=_frames(source),
+                           frames_t=_frames(target))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -131,6 +174,11 @@ class FlatMatcher:
         Divide descriptor distances by the median source-to-target distance.
     max_distortion : float
         Outlier rule as for ``hierarchical``; 0 turns it off.
+    consistency : bool
+        The consistency step of ``hierarchical`` (drop pairs against the consensus, re-match
+        the rest against the trusted pairs); False is the plain flat IQP.
+    trust_geodesic, trust_orientation : float
+        Its tolerances, as for ``hierarchical``.
     """
 
     name: ClassVar[str] = "flat"
@@ -139,10 +187,14 @@ class FlatMatcher:
     n_candidates: int = 4
     normalize_descriptors: bool = True
     max_distortion: float = 0.0
+    consistency: bool = True
+    trust_geodesic: float = 0.05
+    trust_orientation: float = 0.3
 
     def __post_init__(self) -> None:
         _check_common(self.name, self.leaf_alpha, self.leaf_beta, self.n_candidates,
-                      self.normalize_descriptors, self.max_distortion)
+                      self.normalize_descriptors, self.max_distortion, self.consistency,
+                      self.trust_geodesic, self.trust_orientation)
 
     def match(self, source: "PreparedShape", target: "PreparedShape",
               solver: "IQPSolver") -> KeypointMatches:
@@ -150,9 +202,12 @@ class FlatMatcher:
         w = MatchWeights(alpha=0.0, beta=0.0, gamma=0.0, leaf_alpha=self.leaf_alpha,
                          leaf_beta=self.leaf_beta, n_candidates=self.n_candidates,
                          normalize_descriptors=self.normalize_descriptors,
-                         max_distortion=self.max_distortion)
+                         max_distortion=self.max_distortion,
+                         consistency=_consistency(self.consistency, self.trust_geodesic,
+                                                  self.trust_orientation))
         return match_flat(source.geodesics, target.geodesics, source.point_descriptors.values,
-                          target.point_descriptors.values, solver.solve, w)
+                          target.point_descriptors.values, solver.solve, w, frames_s=_frames(source),
+                          frames_t=_frames(target))
 
 
 @hookimpl

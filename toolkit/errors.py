@@ -16,6 +16,7 @@ __all__ = [
     "UnknownPluginError",
     "DuplicatePluginError",
     "TooFewKeypointsError",
+    "OrientationError",
     "SolverError",
     "PreparedShapeError",
     "OutputExistsError",
@@ -72,3 +73,7 @@ class OutputExistsError(HiercorrError, FileExistsError):
 
 class HiercorrWarning(UserWarning):
     """A recoverable problem; also recorded in :attr:`MatchResult.warnings`."""
+
+
+class OrientationError(HiercorrError, ValueError):
+    """Orientation frames (:mod:`hiercorr.orientation`) got inconsistent or non-finite input."""

@@ -33,8 +33,10 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
+from .consistency import ConsistencyParams, refine_pairs
 from .errors import SolverError
 from .iqp import IQPProblem, IQPSolution
+from .orientation import orientation_channels, triple_orientation
 from .results import Correspondences, KeypointMatches
 from .tree import DecompositionTree, TreeNode
 
@@ -47,6 +49,9 @@ __all__ = [
     "internal_problem",
     "leaf_problem",
     "anchor_costs",
+    "Frames",
+    "reference_pairs",
+    "orientation_costs",
     "pair_distortion",
     "match_trees",
     "match_flat",
@@ -55,6 +60,9 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 SolveFn = Callable[[IQPProblem], IQPSolution]
+Frames = tuple[NDArray[np.float64], NDArray[np.float64]]
+"""A shape's orientation frames: directions (k, k, 3) and normals (k, 3) of its keypoints
+(:func:`hiercorr.orientation.keypoint_frames`)."""
 
 
 # -- the numerics -------------------------------------------------------------------------------
@@ -152,7 +160,8 @@ def candidate_mask(linear: ArrayLike, n_candidates: int | None) -> NDArray[np.bo
 def internal_problem(region_rows: ArrayLike, region_cols: ArrayLike, area_rows: ArrayLike,
                      area_cols: ArrayLike, dreg_rows: ArrayLike, dreg_cols: ArrayLike, *,
                      alpha: float, beta: float, gamma: float,
-                     scale: float = 1.0, extra: ArrayLike | None = None) -> IQPProblem:
+                     scale: float = 1.0, extra: ArrayLike | None = None,
+                     orientation: dict | None = None) -> IQPProblem:
     """The IQP of Eq. 10 between the children of two internal nodes.
 
     Parameters
@@ -180,6 +189,9 @@ def internal_problem(region_rows: ArrayLike, region_cols: ArrayLike, area_rows: 
         Descriptor distances are divided by it (:func:`descriptor_scale`).
     extra : (n, m) array_like of float, optional
         Further linear costs (the anchor term of :func:`anchor_costs`).
+    orientation : dict, optional
+        ``orient_a``, ``orient_b``, ``orient_weight`` of :class:`IQPProblem` (orientation
+        channels, issue 11); none by default (the paper's IQP).
 
     Returns
     -------
@@ -195,12 +207,13 @@ def internal_problem(region_rows: ArrayLike, region_cols: ArrayLike, area_rows: 
     if extra is not None:
         linear = linear + np.asarray(extra, dtype=np.float64)
     return IQPProblem(linear=linear, dist_a=np.asarray(dreg_rows, dtype=np.float64),
-                      dist_b=np.asarray(dreg_cols, dtype=np.float64), alpha=alpha)
+                      dist_b=np.asarray(dreg_cols, dtype=np.float64), alpha=alpha, **(orientation or {}))
 
 
 def leaf_problem(point_rows: ArrayLike, point_cols: ArrayLike, geo_rows: ArrayLike,
                  geo_cols: ArrayLike, *, alpha: float, beta: float, scale: float = 1.0,
-                 n_candidates: int | None = None, extra: ArrayLike | None = None) -> IQPProblem:
+                 n_candidates: int | None = None, extra: ArrayLike | None = None,
+                 orientation: dict | None = None) -> IQPProblem:
     """The IQP of Eq. 13 between the keypoints of two leaves.
 
     Parameters
@@ -223,6 +236,8 @@ def leaf_problem(point_rows: ArrayLike, point_cols: ArrayLike, geo_rows: ArrayLi
         Keep only this many cheapest columns per row (:func:`candidate_mask`).
     extra : (n, m) array_like of float, optional
         Further linear costs (the anchor term of :func:`anchor_costs`), added before pruning.
+    orientation : dict, optional
+        Orientation channels, as for :func:`internal_problem`.
 
     Returns
     -------
@@ -235,7 +250,8 @@ def leaf_problem(point_rows: ArrayLike, point_cols: ArrayLike, geo_rows: ArrayLi
         linear = linear + np.asarray(extra, dtype=np.float64)
     allowed = candidate_mask(linear, n_candidates)
     return IQPProblem(linear=linear, dist_a=np.asarray(geo_rows, dtype=np.float64),
-                      dist_b=np.asarray(geo_cols, dtype=np.float64), alpha=alpha, allowed=allowed)
+                      dist_b=np.asarray(geo_cols, dtype=np.float64), alpha=alpha, allowed=allowed,
+                      **(orientation or {}))
 
 
 def anchor_costs(geo_rows: ArrayLike, geo_cols: ArrayLike, rows: ArrayLike, cols: ArrayLike,
@@ -272,6 +288,91 @@ def anchor_costs(geo_rows: ArrayLike, geo_cols: ArrayLike, rows: ArrayLike, cols
     dr = np.asarray(geo_rows, dtype=np.float64)[np.ix_(np.asarray(rows, dtype=np.int64), ar)]
     dc = np.asarray(geo_cols, dtype=np.float64)[np.ix_(np.asarray(cols, dtype=np.int64), ac)]
     return weight * np.abs(dr[:, None, :] - dc[None, :, :]).mean(axis=2)
+
+
+def reference_pairs(geo_rows: ArrayLike, center: int, anchors_rows: ArrayLike, anchors_cols: ArrayLike,
+                    n_references: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The ``n_references`` anchor pairs nearest (on the row shape) to keypoint ``center``.
+
+    Orientation seen from a nearby reference is the best conditioned (far references all lie
+    in about the same direction), and a bounded number keeps the IQP's channels small.
+
+    Parameters
+    ----------
+    geo_rows : (k_r, k_r) array_like of float
+        Geodesics among the row shape's keypoints.
+    center : int
+        Row-shape keypoint the references should be near (the medoid of the node matched).
+    anchors_rows, anchors_cols : (a,), (a,) array_like of int
+        Matched anchor pairs (duplicates are dropped, first kept).
+    n_references : int
+
+    Returns
+    -------
+    (r,), (r,) int64
+        ``r = min(n_references, distinct anchors)`` pairs, nearest first (ties by index).
+    """
+    ar = np.asarray(anchors_rows, dtype=np.int64).reshape(-1)
+    ac = np.asarray(anchors_cols, dtype=np.int64).reshape(-1)
+    _, first = np.unique(ar, return_index=True)
+    first = np.sort(first)
+    ar, ac = ar[first], ac[first]
+    d = np.asarray(geo_rows, dtype=np.float64)[int(center), ar]
+    order = np.lexsort((ar, np.round(d, 9)))[: max(int(n_references), 0)]
+    return ar[order], ac[order]
+
+
+def orientation_costs(frames_rows: Frames, frames_cols: Frames, rows: ArrayLike, cols: ArrayLike,
+                      refs_rows: ArrayLike, refs_cols: ArrayLike, weight: float) -> NDArray[np.float64] | None:
+    """Linear orientation consistency of candidate pairs against pairs of matched anchors.
+
+    A candidate (t_i, s_j) and two anchor pairs (a, b), (a', b') form a triangle on each shape;
+    a correct candidate keeps its triple orientation, ``T(t_i, a, a') ~ T(s_j, b, b')``
+    (:func:`hiercorr.orientation.triple_orientation`), the mirror-image candidate (the left
+    leg for the right one) flips it. The cost is ``weight * mean_{a < a'} |T_r - T_c|``.
+
+    Parameters
+    ----------
+    frames_rows, frames_cols : Frames
+        Orientation frames of the row and column shapes.
+    rows, cols : (n,), (m,) array_like of int
+        The keypoints being matched.
+    refs_rows, refs_cols : (r,), (r,) array_like of int
+        Matched reference pairs (:func:`reference_pairs`).
+    weight : float
+
+    Returns
+    -------
+    (n, m) float64 or None
+        None when fewer than two references or the weight is 0.
+    """
+    rr = np.asarray(refs_rows, dtype=np.int64).reshape(-1)
+    rc = np.asarray(refs_cols, dtype=np.int64).reshape(-1)
+    if weight <= 0 or rr.size < 2:
+        return None
+    i1, i2 = np.triu_indices(rr.size, k=1)
+    r = np.asarray(rows, dtype=np.int64).reshape(-1)
+    c = np.asarray(cols, dtype=np.int64).reshape(-1)
+    tr = triple_orientation(*frames_rows, r[:, None], rr[i1][None, :], rr[i2][None, :])  # (n, p)
+    tc = triple_orientation(*frames_cols, c[:, None], rc[i1][None, :], rc[i2][None, :])  # (m, p)
+    return weight * np.abs(tr[:, None, :] - tc[None, :, :]).mean(axis=2)
+
+
+def _orientation_terms(frames_rows: Frames | None, frames_cols: Frames | None, rows: NDArray[np.int64],
+                       cols: NDArray[np.int64], refs: tuple[NDArray[np.int64], NDArray[np.int64]],
+                       weight: float, n_rows: int) -> dict:
+    """IQP keyword arguments of the orientation channels (empty when orientation is off)."""
+    if frames_rows is None or frames_cols is None or weight <= 0 or refs[0].size == 0:
+        return {}
+    return {"orient_a": orientation_channels(*frames_rows, refs[0], rows),
+            "orient_b": orientation_channels(*frames_cols, refs[1], cols),
+            "orient_weight": quadratic_weight(weight, n_rows)}
+
+
+def _add(a: NDArray[np.float64] | None, b: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+    if a is None:
+        return b
+    return a if b is None else a + b
 
 
 def pair_distortion(geo_source: ArrayLike, geo_target: ArrayLike, source: ArrayLike,
@@ -328,6 +429,17 @@ class MatchWeights:
         A leaf match looks for the target's keypoints in the region this many levels above
         the matched target node (0: the node itself, the paper's method; 1: its parent, so a
         source region that spans two target regions still finds its keypoints).
+    orientation_weight : float
+        Weight of the orientation terms (issue 11): the IQP channels of Eq. 10/13 (divided by
+        ``n - 1`` like ``alpha``) and the linear :func:`orientation_costs` against the anchors.
+        0 is the paper's method (blind to reflections).
+    n_references : int
+        Anchor pairs (nearest to the node matched) that orientation is measured against.
+    consistency : ConsistencyParams or None
+        After the matching, drop the pairs that disagree with the consensus of the others and
+        re-match the rest of the keypoints against the trusted pairs
+        (:func:`hiercorr.consistency.refine_pairs`); new pairs get level -1. None is the
+        paper's method.
     """
 
     alpha: float
@@ -340,6 +452,9 @@ class MatchWeights:
     max_distortion: float = 0.0
     anchor_weight: float = 0.0
     leaf_scope: int = 0
+    orientation_weight: float = 0.0
+    n_references: int = 8
+    consistency: ConsistencyParams | None = None
 
 
 @dataclass
@@ -391,19 +506,28 @@ def _leaf_pairs(kp_s: NDArray[np.int64], kp_t: NDArray[np.int64], geo_s: NDArray
                 geo_t: NDArray[np.float64], point_s: NDArray[np.float64], point_t: NDArray[np.float64],
                 w: MatchWeights, scale: float, log_: _SolveLog, what: str,
                 anchors: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
+                frames: tuple[Frames | None, Frames | None] = (None, None), center: int = -1,
                 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
     """Eq. 13 between keypoint sets ``kp_s``/``kp_t``; returns matched keypoint ids and costs."""
     a_s, a_t = anchors if anchors is not None else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    ref_s, ref_t = (reference_pairs(geo_s, center, a_s, a_t, w.n_references) if center >= 0 and a_s.size
+                    else (np.zeros(0, np.int64), np.zeros(0, np.int64)))
 
     def build(source_rows: bool) -> IQPProblem:
         r, c = (kp_s, kp_t) if source_rows else (kp_t, kp_s)
         pr, pc = (point_s, point_t) if source_rows else (point_t, point_s)
         gr, gc = (geo_s, geo_t) if source_rows else (geo_t, geo_s)
         ar, ac = (a_s, a_t) if source_rows else (a_t, a_s)
+        fr, fc = frames if source_rows else frames[::-1]
+        rr, rc = (ref_s, ref_t) if source_rows else (ref_t, ref_s)
+        extra = anchor_costs(gr, gc, r, c, ar, ac, w.anchor_weight)
+        if fr is not None and fc is not None:
+            extra = _add(extra, orientation_costs(fr, fc, r, c, rr, rc, w.orientation_weight))
         return leaf_problem(pr[r], pc[c], gr[np.ix_(r, r)], gc[np.ix_(c, c)],
                             alpha=quadratic_weight(w.leaf_alpha, min(r.size, c.size)),
-                            beta=w.leaf_beta, scale=scale, n_candidates=w.n_candidates,
-                            extra=anchor_costs(gr, gc, r, c, ar, ac, w.anchor_weight))
+                            beta=w.leaf_beta, scale=scale, n_candidates=w.n_candidates, extra=extra,
+                            orientation=_orientation_terms(fr, fc, r, c, (rr, rc), w.orientation_weight,
+                                                           min(r.size, c.size)))
 
     si, ti, problem = _oriented_solve(log_, build, kp_s.size, kp_t.size, what)
     rows, cols = (si, ti) if kp_s.size <= kp_t.size else (ti, si)
@@ -419,7 +543,9 @@ def _drop_outliers(src: NDArray[np.int64], tgt: NDArray[np.int64], geo_s: NDArra
 
 def _result(parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], int]],
             geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], w: MatchWeights,
-            log_: _SolveLog) -> KeypointMatches:
+            log_: _SolveLog, frames: tuple[Frames | None, Frames | None] = (None, None),
+            points: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+            point_scale: float = 1.0) -> KeypointMatches:
     if parts:
         src = np.concatenate([p[0] for p in parts])
         tgt = np.concatenate([p[1] for p in parts])
@@ -440,7 +566,15 @@ def _result(parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.f
     good = _drop_outliers(src, tgt, geo_s, geo_t, w.max_distortion)
     if not good.all():
         log.debug("outlier rule dropped %d of %d pairs", int((~good).sum()), good.size)
-    pairs = Correspondences(src[good], tgt[good], lvl[good], cost[good])
+    src, tgt, lvl, cost = src[good], tgt[good], lvl[good], cost[good]
+    if w.consistency is not None and points is not None:
+        s2, t2, kept, c2 = refine_pairs(geo_s, geo_t, frames[0], frames[1], points[0], points[1], src, tgt,
+                                        w.consistency, scale=point_scale)
+        trusted = np.isin(src, s2[kept])
+        lvl = np.concatenate([lvl[trusted], np.full(int((~kept).sum()), -1, dtype=np.int64)])
+        cost = np.concatenate([cost[trusted], c2[~kept]])
+        src, tgt = s2, t2
+    pairs = Correspondences(src, tgt, lvl, cost)
     return KeypointMatches(pairs=pairs, warnings=tuple(log_.warnings), n_solves=log_.n_solves,
                            solver_seconds=log_.seconds)
 
@@ -457,7 +591,8 @@ def _check_inputs(geo: NDArray[np.float64], point: NDArray[np.float64], region: 
 
 def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: ArrayLike,
                 geo_t: ArrayLike, point_s: ArrayLike, point_t: ArrayLike, region_s: ArrayLike,
-                region_t: ArrayLike, solve: SolveFn, weights: MatchWeights) -> KeypointMatches:
+                region_t: ArrayLike, solve: SolveFn, weights: MatchWeights, *,
+                frames_s: Frames | None = None, frames_t: Frames | None = None) -> KeypointMatches:
     """Algorithm 2: match two decomposition trees from the roots down.
 
     Two internal nodes: the IQP of Eq. 10 over their children, then recurse into each matched
@@ -480,6 +615,9 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
     solve : callable
         ``solve(IQPProblem) -> IQPSolution`` (an IQP solver plugin's ``solve``).
     weights : MatchWeights
+    frames_s, frames_t : Frames, optional
+        Orientation frames of the source's and the target's keypoints; the orientation terms
+        (``weights.orientation_weight``) need both.
 
     Returns
     -------
@@ -512,7 +650,8 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
             for _ in range(weights.leaf_scope):
                 scope = tree_t.nodes[scope.parent] if scope.parent >= 0 else scope
             s, t, c = _leaf_pairs(ns.keypoints, scope.keypoints, gs, gt, ps, pt, weights, point_scale,
-                                  log_, f"leaves {ns.id}/{nt.id}", anchors=(a_s, a_t))
+                                  log_, f"leaves {ns.id}/{nt.id}", anchors=(a_s, a_t),
+                                  frames=(frames_s, frames_t), center=ns.medoid)
             parts.append((s, t, c, ns.level))
             continue
         cs, ct = tree_s.children(ns), tree_t.children(nt)
@@ -523,13 +662,24 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
             (r, c), (dr, dc) = ((cs, ct), (ns.child_distances, nt.child_distances)) if source_rows \
                 else ((ct, cs), (nt.child_distances, ns.child_distances))
             (gr, gc), (ar, ac) = ((gs, gt), (a_s, a_t)) if source_rows else ((gt, gs), (a_t, a_s))
-            extra = anchor_costs(gr, gc, [x.medoid for x in r], [x.medoid for x in c], ar, ac,
-                                 weights.anchor_weight)
+            mr = np.array([x.medoid for x in r], dtype=np.int64)
+            mc = np.array([x.medoid for x in c], dtype=np.int64)
+            extra = anchor_costs(gr, gc, mr, mc, ar, ac, weights.anchor_weight)
+            # orientation references: the two nodes matched here are an anchor pair themselves
+            fr, fc = (frames_s, frames_t) if source_rows else (frames_t, frames_s)
+            orient: dict = {}
+            if fr is not None and fc is not None and weights.orientation_weight > 0:
+                cr, cc = (ns.medoid, nt.medoid) if source_rows else (nt.medoid, ns.medoid)
+                refs = reference_pairs(gr, cr, np.concatenate([[cr], ar]), np.concatenate([[cc], ac]),
+                                       weights.n_references)
+                extra = _add(extra, orientation_costs(fr, fc, mr, mc, *refs, weights.orientation_weight))
+                orient = _orientation_terms(fr, fc, mr, mc, refs, weights.orientation_weight,
+                                            min(len(r), len(c)))
             return internal_problem(
                 np.stack([x.descriptor for x in r]), np.stack([x.descriptor for x in c]),
                 np.array([x.area for x in r]), np.array([x.area for x in c]), dr, dc,
                 alpha=quadratic_weight(weights.alpha, min(len(r), len(c))), beta=weights.beta,
-                gamma=weights.gamma, scale=region_scale, extra=extra)
+                gamma=weights.gamma, scale=region_scale, extra=extra, orientation=orient)
 
         si, ti, _ = _oriented_solve(log_, build, len(cs), len(ct), f"internal nodes {ns.id}/{nt.id}")
         # the medoids of the regions matched here guide everything below them
@@ -538,11 +688,12 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
         # push in reverse so that pairs come out in child order
         for a, b in reversed(list(zip(si.tolist(), ti.tolist()))):
             stack.append((cs[a], ct[b], new_s, new_t))
-    return _result(parts, gs, gt, weights, log_)
+    return _result(parts, gs, gt, weights, log_, (frames_s, frames_t), (ps, pt), point_scale)
 
 
 def match_flat(geo_s: ArrayLike, geo_t: ArrayLike, point_s: ArrayLike, point_t: ArrayLike,
-               solve: SolveFn, weights: MatchWeights) -> KeypointMatches:
+               solve: SolveFn, weights: MatchWeights, *, frames_s: Frames | None = None,
+               frames_t: Frames | None = None) -> KeypointMatches:
     """The flat baseline: one IQP of Eq. 13 over all keypoints of both shapes.
 
     Parameters
@@ -554,8 +705,10 @@ def match_flat(geo_s: ArrayLike, geo_t: ArrayLike, point_s: ArrayLike, point_t: 
     solve : callable
         ``solve(IQPProblem) -> IQPSolution``.
     weights : MatchWeights
-        Only ``leaf_alpha``, ``leaf_beta``, ``n_candidates``, ``normalize_descriptors`` and
-        ``max_distortion`` are used.
+        Only ``leaf_alpha``, ``leaf_beta``, ``n_candidates``, ``normalize_descriptors``,
+        ``max_distortion`` and ``consistency`` are used.
+    frames_s, frames_t : Frames, optional
+        Orientation frames, used by the consistency step.
 
     Returns
     -------
@@ -572,4 +725,4 @@ def match_flat(geo_s: ArrayLike, geo_t: ArrayLike, point_s: ArrayLike, point_t: 
         return _result([], gs, gt, weights, log_)
     s, t, c = _leaf_pairs(np.arange(gs.shape[0]), np.arange(gt.shape[0]), gs, gt, ps, pt, weights,
                           scale, log_, "whole shapes")
-    return _result([(s, t, c, 0)], gs, gt, weights, log_)
+    return _result([(s, t, c, 0)], gs, gt, weights, log_, (frames_s, frames_t), (ps, pt), scale)

@@ -246,7 +246,12 @@ class Pipeline:
                     )
                 keypoints = keypoints.subset(keep)
                 geodesics = geodesics[np.ix_(keep, keep)]
+                dist = dist[keep]
         log.info("keypoints: %d detected, %d kept after the density filter", n_detected, len(keypoints))
+        with _timed(timings, "orientation"):  # issue 11: tangent frames for the orientation terms
+            from .orientation import keypoint_frames
+
+            directions, normals = keypoint_frames(work.vertices, work.faces, dist, keypoints.indices)
         with _timed(timings, "descriptors"):
             region = self._plugins["region_descriptor"].compute(spectrum, keypoints.indices)
             point = self._plugins["point_descriptor"].compute(spectrum, keypoints.indices)
@@ -262,7 +267,7 @@ class Pipeline:
             original=original, mesh=work, to_original=to_original, scale=scale, spectrum=spectrum,
             keypoints=keypoints, geodesics=geodesics, region_descriptors=region, point_descriptors=point,
             tree=tree, n_detected=n_detected, config_digest=self.prepare_digest, version=__version__,
-            warnings=tuple(warnings), timings=timings,
+            warnings=tuple(warnings), timings=timings, directions=directions, normals=normals,
         )
 
     # -- cache ---------------------------------------------------------------------------------

@@ -24,8 +24,8 @@ __all__ = ["PreparedShape", "FORMAT_VERSION"]
 
 log = logging.getLogger(__name__)
 
-FORMAT_VERSION = 1
-"""Version of the saved file layout; bumped when it changes."""
+FORMAT_VERSION = 2
+"""Version of the saved file layout; bumped when it changes (2: orientation frames)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +65,12 @@ class PreparedShape:
         Problems met while preparing (e.g. components dropped).
     timings : Mapping[str, float]
         Seconds per preparation stage.
+    directions : (k, k, 3) float64 or None
+        Unit tangent direction at each keypoint towards every other keypoint
+        (:func:`hiercorr.orientation.keypoint_frames`); None when not computed (then the
+        matcher's orientation terms are off for this shape).
+    normals : (k, 3) float64 or None
+        Outward unit normal at each keypoint (with ``directions``).
     """
 
     original: Mesh
@@ -82,6 +88,8 @@ class PreparedShape:
     version: str
     warnings: tuple[str, ...] = ()
     timings: Mapping[str, float] = field(default_factory=dict)
+    directions: NDArray[np.float64] | None = None
+    normals: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         set_frozen(self, "to_original", readonly(self.to_original, np.int64))
@@ -93,6 +101,21 @@ class PreparedShape:
             raise PreparedShapeError(f"geodesics must be ({k}, {k}), got {self.geodesics.shape}")
         if self.to_original.shape != (self.mesh.n_vertices,):
             raise PreparedShapeError("to_original must map every working-mesh vertex")
+        if (self.directions is None) != (self.normals is None):
+            raise PreparedShapeError("directions and normals must be given together, got only one of them")
+        if self.directions is not None:
+            set_frozen(self, "directions", readonly(self.directions, np.float64))
+            set_frozen(self, "normals", readonly(self.normals, np.float64))
+            if self.directions.shape != (k, k, 3) or self.normals.shape != (k, 3):
+                raise PreparedShapeError(
+                    f"directions must be ({k}, {k}, 3) and normals ({k}, 3), got "
+                    f"{self.directions.shape} and {self.normals.shape}"
+                )
+
+    @property
+    def has_orientation(self) -> bool:
+        """True when the orientation frames (``directions``, ``normals``) are present."""
+        return self.directions is not None
 
     @property
     def keypoint_vertices_original(self) -> NDArray[np.int64]:
@@ -129,6 +152,9 @@ class PreparedShape:
             "region_values": self.region_descriptors.values, "region_scales": self.region_descriptors.scales,
             "point_values": self.point_descriptors.values, "point_scales": self.point_descriptors.scales,
         }
+        if self.directions is not None:
+            arrays["directions"] = self.directions
+            arrays["normals"] = self.normals
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
         return atomic_write_bytes(Path(path), buf.getvalue(), force=True)
@@ -186,6 +212,7 @@ class PreparedShape:
                 n_detected=int(meta["n_detected"]), config_digest=str(meta["config_digest"]),
                 version=str(meta["version"]), warnings=tuple(meta.get("warnings", ())),
                 timings=meta.get("timings", {}),
+                directions=data.get("directions"), normals=data.get("normals"),
             )
         except PreparedShapeError:
             raise

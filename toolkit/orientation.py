@@ -1,0 +1,227 @@
+"""Surface orientation at keypoints: what an isometry keeps and a reflection flips.
+
+HKS/WKS, geodesic and region distances are all blind to a reflection, so a matcher built on
+them alone picks the left or the right leg of a shape region by region (issue 11). This module
+adds the missing signed quantity.
+
+At each keypoint ``p`` it takes the unit tangent direction towards every other keypoint ``q``,
+``g[p, q] = -grad d_q`` at ``p`` (the gradient of the geodesic distance field of ``q``, averaged
+over a small geodesic disk around ``p`` and projected on the tangent plane), and the outward
+unit normal ``n_p``. The orientation of the pair (q, q') seen from ``p`` is
+
+    o_p(q, q') = n_p . (g[p, q] x g[p, q'])          in [-1, 1]
+
+(the sine of the angle from q to q' around the normal). An isometric deformation keeps it, a
+reflection flips its sign. For three keypoints the *triple orientation*
+``T(x, y, z) = (o_x(y, z) + o_y(z, x) + o_z(x, y)) / 3`` averages the three views of the same
+geodesic triangle, which all have the same sign on a surface: it is less noisy than one view.
+
+Everything is a pure function on arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import OrientationError
+
+__all__ = [
+    "DISK_RADIUS",
+    "outward_sign",
+    "face_gradients",
+    "keypoint_frames",
+    "pair_orientation",
+    "triple_orientation",
+    "orientation_channels",
+]
+
+DISK_RADIUS = 0.04
+"""Geodesic radius (unit-area units) of the disk over which normals and distance gradients are
+averaged at a keypoint (the one-ring is always included). About four edge lengths of a
+5k-vertex unit-area mesh, small against the ~0.1-0.5 between keypoints. Chosen on wolf and cat
+(``benchmarks/calibrate_orientation.py``, docs/calibration.md "Issue 11"): the share of
+keypoint triples keeping their orientation sign under pose change, noise 3/5 and shot noise 3
+is best or level with the best at 0.04 among 0.005-0.08 (e.g. wolf noise 5: 0.92 at 0.005-0.02,
+0.96 at 0.04); a mirrored copy flips every triple at every radius."""
+
+
+def outward_sign(vertices: ArrayLike, faces: ArrayLike) -> float:
+    """+1 when the faces' winding makes normals point outwards, -1 when inwards.
+
+    Uses the signed volume ``sum_f (c_f - c) . N_f`` (``c`` the vertex centroid, ``N_f`` the
+    area-weighted face normal), exact for a closed surface and a fair guess for an open one
+    (a partial scan seen from outside).
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+    faces : (f, 3) array_like of int
+
+    Returns
+    -------
+    float
+        +1.0 or -1.0 (+1.0 for a degenerate, zero-volume surface).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    p = v[f]
+    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    vol = float(np.einsum("fi,fi->", p.mean(axis=1) - v.mean(axis=0), cross))
+    return -1.0 if vol < 0 else 1.0
+
+
+def face_gradients(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike) -> NDArray[np.float64]:
+    """Per-face gradients of piecewise-linear scalar fields.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+    faces : (f, 3) array_like of int
+    fields : (k, n) array_like of float
+        ``k`` scalar fields on the vertices.
+
+    Returns
+    -------
+    (k, f, 3) float64
+        ``grad u = sum_i u_i (N x e_i) / (2 A)`` with ``e_i`` the edge opposite vertex ``i``;
+        zero on degenerate faces.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    u = np.asarray(fields, dtype=np.float64)
+    p = v[f]
+    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    dbl = np.linalg.norm(cross, axis=1)
+    nrm = np.divide(cross, dbl[:, None], out=np.zeros_like(cross), where=dbl[:, None] > 0)
+    out = np.zeros((u.shape[0], f.shape[0], 3))
+    for i in range(3):
+        edge = p[:, (i + 2) % 3] - p[:, (i + 1) % 3]
+        basis = np.divide(np.cross(nrm, edge), dbl[:, None], out=np.zeros_like(edge),
+                          where=dbl[:, None] > 0)
+        out += u[:, f[:, i]][:, :, None] * basis[None]
+    return out
+
+
+def _unit(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    norm = np.linalg.norm(x, axis=-1, keepdims=True)
+    return np.divide(x, norm, out=np.zeros_like(x), where=norm > 1e-12)
+
+
+def keypoint_frames(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike, keypoints: ArrayLike,
+                    radius: float = DISK_RADIUS) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Tangent directions towards every other keypoint, and the outward normal, at each keypoint.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+        Working mesh (unit area).
+    faces : (f, 3) array_like of int
+    fields : (k, n) array_like of float
+        Geodesic distance field of each keypoint (row ``q`` is ``d_q`` on every vertex).
+    keypoints : (k,) array_like of int
+        Vertex of each keypoint, in the order of ``fields``.
+    radius : float
+        Geodesic radius of the averaging disk (:data:`DISK_RADIUS`).
+
+    Returns
+    -------
+    directions : (k, k, 3) float64
+        ``directions[p, q]`` the unit tangent direction at keypoint ``p`` towards keypoint
+        ``q`` (zero for ``q == p`` or where it is undefined).
+    normals : (k, 3) float64
+        Outward unit normal at each keypoint.
+
+    Raises
+    ------
+    OrientationError
+        If the sizes disagree, a field is not finite, or the radius is not positive.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    d = np.asarray(fields, dtype=np.float64)
+    kp = np.asarray(keypoints, dtype=np.int64).reshape(-1)
+    k = kp.size
+    if d.shape != (k, v.shape[0]):
+        raise OrientationError(f"expected distance fields ({k}, {v.shape[0]}) for {k} keypoints, got {d.shape}")
+    if not np.all(np.isfinite(d)):
+        raise OrientationError("distance fields must be finite, got NaN or infinity: is the mesh connected?")
+    if not (np.isfinite(radius) and radius > 0):
+        raise OrientationError(f"radius must be a finite number > 0, got {radius!r}")
+    if k and (kp.min() < 0 or kp.max() >= v.shape[0]):
+        raise OrientationError(f"keypoint vertex ids must lie in [0, {v.shape[0]}), got {kp.min()}..{kp.max()}")
+    sign = outward_sign(v, f)
+    p = v[f]
+    cross = sign * np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # area-weighted, outward
+    directions = np.zeros((k, k, 3))
+    normals = np.zeros((k, 3))
+    for a in range(k):
+        near = d[a][f].max(axis=1) <= radius  # faces inside the disk around keypoint a
+        near |= (f == kp[a]).any(axis=1)  # and always its one-ring
+        fa = np.flatnonzero(near)
+        w = np.linalg.norm(cross[fa], axis=1)
+        n = _unit(cross[fa].sum(axis=0))
+        g = face_gradients(v, f[fa], d)  # (k, |disk|, 3), independent of the winding
+        g = np.einsum("kfi,f->ki", g, w) / max(float(w.sum()), 1e-300)
+        g = -(g - (g @ n)[:, None] * n[None, :])
+        directions[a] = _unit(g)
+        directions[a, a] = 0.0
+        normals[a] = n
+    return directions, normals
+
+
+def pair_orientation(directions: ArrayLike, normals: ArrayLike, ref: ArrayLike, a: ArrayLike,
+                     b: ArrayLike) -> NDArray[np.float64]:
+    """``o_ref(a, b) = n_ref . (g[ref, a] x g[ref, b])``, broadcast over the index arrays.
+
+    Parameters
+    ----------
+    directions : (k, k, 3) array_like of float
+        From :func:`keypoint_frames`.
+    normals : (k, 3) array_like of float
+    ref, a, b : array_like of int
+        Keypoint indices, broadcast against each other.
+
+    Returns
+    -------
+    float64 array of the broadcast shape, in [-1, 1].
+    """
+    g = np.asarray(directions, dtype=np.float64)
+    n = np.asarray(normals, dtype=np.float64)
+    r, x, y = np.broadcast_arrays(np.asarray(ref, np.int64), np.asarray(a, np.int64), np.asarray(b, np.int64))
+    return np.einsum("...i,...i->...", n[r], np.cross(g[r, x], g[r, y]))
+
+
+def triple_orientation(directions: ArrayLike, normals: ArrayLike, x: ArrayLike, y: ArrayLike,
+                       z: ArrayLike) -> NDArray[np.float64]:
+    """``T(x, y, z) = (o_x(y, z) + o_y(z, x) + o_z(x, y)) / 3``, broadcast over the indices.
+
+    Antisymmetric under swapping two of its arguments, invariant under a cyclic shift, 0 when
+    two arguments coincide; the three views of one geodesic triangle share their sign, so the
+    mean is steadier than any one of them.
+    """
+    return (pair_orientation(directions, normals, x, y, z) + pair_orientation(directions, normals, y, z, x)
+            + pair_orientation(directions, normals, z, x, y)) / 3.0
+
+
+def orientation_channels(directions: ArrayLike, normals: ArrayLike, refs: ArrayLike,
+                         items: ArrayLike) -> NDArray[np.float64]:
+    """The IQP orientation channels: ``out[r, i, i'] = T(refs[r], items[i], items[i'])``.
+
+    Parameters
+    ----------
+    directions : (k, k, 3) array_like of float
+    normals : (k, 3) array_like of float
+    refs : (r,) array_like of int
+        Reference keypoints (matched anchors), in the same order on both shapes.
+    items : (n,) array_like of int
+        The keypoints being matched.
+
+    Returns
+    -------
+    (r, n, n) float64
+        Antisymmetric in the last two axes.
+    """
+    rf = np.asarray(refs, dtype=np.int64).reshape(-1)
+    it = np.asarray(items, dtype=np.int64).reshape(-1)
+    return triple_orientation(directions, normals, rf[:, None, None], it[None, :, None], it[None, None, :])
