@@ -39,8 +39,11 @@ def _frames(shape: "PreparedShape") -> Frames | None:
     return (shape.directions, shape.normals) if shape.has_orientation else None  # type: ignore[return-value]
 
 
-def _consistency(on: bool, trust_geodesic: float, trust_orientation: float) -> ConsistencyParams | None:
-    return ConsistencyParams(max_geodesic=trust_geodesic, max_orientation=trust_orientation) if on else None
+def _consistency(on: bool, trust_geodesic: float, trust_orientation: float,
+                 seed_search: bool) -> ConsistencyParams | None:
+    if not on:
+        return None
+    return ConsistencyParams(max_geodesic=trust_geodesic, max_orientation=trust_orientation, seeds=seed_search)
 
 
 
@@ -98,6 +101,10 @@ class HierarchicalMatcher:
         trusted pairs is at most this (unit-area units).
     trust_orientation : float
         ... and its mean orientation distortion (triple orientations, in [0, 2]) at most this.
+    seed_search : bool
+        Find the trusted pairs by spectral matching over the matcher's pairs and each
+        keypoint's nearest targets by descriptor (:func:`hiercorr.consistency.consistent_seeds`);
+        False trusts the matcher's pairs that agree with the others.
     """
 
     name: ClassVar[str] = "hierarchical"
@@ -116,6 +123,7 @@ class HierarchicalMatcher:
     consistency: bool = True
     trust_geodesic: float = 0.05
     trust_orientation: float = 0.3
+    seed_search: bool = True
 
     def __post_init__(self) -> None:
         check_float(self.name, "anchor_weight", self.anchor_weight, low=0.0)
@@ -128,6 +136,7 @@ class HierarchicalMatcher:
         _check_common(self.name, self.leaf_alpha, self.leaf_beta, self.n_candidates,
                       self.normalize_descriptors, self.max_distortion, self.consistency,
                       self.trust_geodesic, self.trust_orientation)
+        check_bool(self.name, "seed_search", self.seed_search)
 
     def weights(self) -> MatchWeights:
         """The parameters as :class:`hiercorr.matching.MatchWeights`."""
@@ -139,7 +148,7 @@ class HierarchicalMatcher:
                             leaf_scope=self.leaf_scope, orientation_weight=self.orientation_weight,
                             n_references=self.n_references,
                             consistency=_consistency(self.consistency, self.trust_geodesic,
-                                                     self.trust_orientation))
+                                                     self.trust_orientation, self.seed_search))
 
     def match(self, source: "PreparedShape", target: "PreparedShape",
               solver: "IQPSolver") -> KeypointMatches:
@@ -177,8 +186,8 @@ class FlatMatcher:
     consistency : bool
         The consistency step of ``hierarchical`` (drop pairs against the consensus, re-match
         the rest against the trusted pairs); False is the plain flat IQP.
-    trust_geodesic, trust_orientation : float
-        Its tolerances, as for ``hierarchical``.
+    trust_geodesic, trust_orientation, seed_search
+        Its tolerances and seed search, as for ``hierarchical``.
     """
 
     name: ClassVar[str] = "flat"
@@ -190,11 +199,13 @@ class FlatMatcher:
     consistency: bool = True
     trust_geodesic: float = 0.05
     trust_orientation: float = 0.3
+    seed_search: bool = True
 
     def __post_init__(self) -> None:
         _check_common(self.name, self.leaf_alpha, self.leaf_beta, self.n_candidates,
                       self.normalize_descriptors, self.max_distortion, self.consistency,
                       self.trust_geodesic, self.trust_orientation)
+        check_bool(self.name, "seed_search", self.seed_search)
 
     def match(self, source: "PreparedShape", target: "PreparedShape",
               solver: "IQPSolver") -> KeypointMatches:
@@ -204,7 +215,7 @@ class FlatMatcher:
                          normalize_descriptors=self.normalize_descriptors,
                          max_distortion=self.max_distortion,
                          consistency=_consistency(self.consistency, self.trust_geodesic,
-                                                  self.trust_orientation))
+                                                  self.trust_orientation, self.seed_search))
         return match_flat(source.geodesics, target.geodesics, source.point_descriptors.values,
                           target.point_descriptors.values, solver.solve, w, frames_s=_frames(source),
                           frames_t=_frames(target))

@@ -4,9 +4,15 @@ A matcher's pairs are mostly right with a few gross errors (a leg matched to the
 other side, a tail to a leg), and the tree leaves some keypoints without a leaf region (issue
 11). This module
 
-1. scores every pair against the consensus of the others (:func:`pair_consensus`): its median
-   geodesic distortion and its mean orientation distortion over triangles with other pairs;
-2. keeps the pairs within both tolerances as *trusted* (:func:`trusted_mask`);
+1. finds a large geodesically consistent set of *seed* pairs (:func:`consistent_seeds`) among
+   the matcher's pairs and each source keypoint's nearest targets by descriptor, by spectral
+   matching (Leordeanu and Hebert 2005: the leading eigenvector of the pairwise-compatibility
+   matrix, discretised greedily), so that a matcher that went wrong high in the tree (unstable
+   trees of two poses) can still be recovered; the set is checked for orientation, and a mirror
+   image set (consistent in geodesics, flipped in orientation) is replaced by the next one;
+2. scores every seed against the consensus of the others (:func:`pair_consensus`): its median
+   geodesic distortion and its median orientation distortion over triangles with other pairs, and
+   keeps those within both tolerances as *trusted* (:func:`trusted_mask`);
 3. matches every other source keypoint against every target keypoint not used by a trusted
    pair, by one linear assignment on the distortion against the trusted pairs, the orientation
    distortion against pairs of them and the descriptor distance (:func:`rematch_costs`), and
@@ -27,7 +33,8 @@ from scipy.optimize import linear_sum_assignment
 from .errors import SolverError
 from .orientation import triple_orientation
 
-__all__ = ["ConsistencyParams", "pair_consensus", "trusted_mask", "rematch_costs", "refine_pairs"]
+__all__ = ["ConsistencyParams", "consistent_seeds", "pair_consensus", "trusted_mask", "rematch_costs",
+           "refine_pairs"]
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +60,12 @@ class ConsistencyParams:
         Trusted pairs nearest a candidate (on the source) that its orientation triangles use.
     rounds : int
         Passes of trust / re-match (the accepted pairs join the trusted ones).
+    n_descriptor : int
+        Nearest targets by descriptor added per source keypoint to the seed candidates
+        (0: only the matcher's pairs).
+    seeds : bool
+        Look for the seed set by spectral matching (False: trust the matcher's pairs that
+        agree with the consensus of the others).
     """
 
     max_geodesic: float = 0.05
@@ -61,6 +74,8 @@ class ConsistencyParams:
     descriptor_weight: float = 0.05
     n_near: int = 8
     rounds: int = 2
+    n_descriptor: int = 3
+    seeds: bool = True
 
 
 def _check(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], src: NDArray[np.int64],
@@ -91,7 +106,7 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
     geodesic : (M,) float64
         ``median_{l != k} |g_s[s_k, s_l] - g_t[t_k, t_l]|`` (0 when M < 2).
     orientation : (M,) float64
-        ``mean_{l < l', both != k} |T_s(s_k, s_l, s_l') - T_t(t_k, t_l, t_l')|`` (0 when M < 3
+        ``median_{l < l', both != k} |T_s(s_k, s_l, s_l') - T_t(t_k, t_l, t_l')|`` (0 when M < 3
         or without frames).
     """
     gs, gt = np.asarray(geo_s, dtype=np.float64), np.asarray(geo_t, dtype=np.float64)
@@ -110,8 +125,100 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
             sel = (i1 != k) & (i2 != k)
             ts = triple_orientation(*frames_s, s[k], s[i1[sel]], s[i2[sel]])
             tt = triple_orientation(*frames_t, t[k], t[i1[sel]], t[i2[sel]])
-            ori[k] = float(np.abs(ts - tt).mean())
+            ori[k] = float(np.median(np.abs(ts - tt)))
     return geo, ori
+
+
+def _greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], vec: NDArray[np.float64],
+            dist_ok: NDArray[np.bool_], frames_s: Frames | None, frames_t: Frames | None,
+            max_orientation: float, n_check: int = 12) -> NDArray[np.int64]:
+    """Greedy discretisation of a spectral-matching vector: one-to-one, pairwise consistent in
+    geodesics, and (with frames) each new pair's mean orientation distortion over triangles
+    with the first ``n_check`` chosen pairs at most ``max_orientation``."""
+    alive = vec > 1e-9
+    chosen: list[int] = []
+    order = np.lexsort((np.arange(vec.size), -np.round(vec, 12)))
+    for a in order:
+        if not alive[a]:
+            continue
+        if frames_s is not None and frames_t is not None and len(chosen) >= 2:
+            c = np.asarray(chosen[:n_check])
+            i1, i2 = np.triu_indices(c.size, k=1)
+            ts = triple_orientation(*frames_s, cand_s[a], cand_s[c[i1]], cand_s[c[i2]])
+            tt = triple_orientation(*frames_t, cand_t[a], cand_t[c[i1]], cand_t[c[i2]])
+            if float(np.abs(ts - tt).mean()) > max_orientation:
+                alive[a] = False
+                continue
+        chosen.append(int(a))
+        alive &= (cand_s != cand_s[a]) & (cand_t != cand_t[a]) & dist_ok[a]
+    return np.asarray(chosen, dtype=np.int64)
+
+
+def _orientation_agreement(frames_s: Frames, frames_t: Frames, s: NDArray[np.int64], t: NDArray[np.int64]) -> float:
+    """Mean of T_s * T_t over all triples of the pairs: > 0 direct, < 0 a mirror image."""
+    if s.size < 3:
+        return 0.0
+    i, j, k = (x.reshape(-1) for x in np.meshgrid(*(np.arange(s.size),) * 3, indexing="ij"))
+    sel = (i < j) & (j < k)
+    ts = triple_orientation(*frames_s, s[i[sel]], s[j[sel]], s[k[sel]])
+    tt = triple_orientation(*frames_t, t[i[sel]], t[j[sel]], t[k[sel]])
+    return float(np.mean(ts * tt))
+
+
+def consistent_seeds(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, frames_t: Frames | None,
+                     cand_s: ArrayLike, cand_t: ArrayLike, prior: ArrayLike, sigma: float,
+                     max_orientation: float = 0.3) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """A large set of candidate pairs that agree with each other in geodesics and orientation.
+
+    Spectral matching: ``W[a, b] = max(0, 1 - |g_s[i_a, i_b] - g_t[j_a, j_b]| / (2 sigma))``
+    for candidates ``a = (i_a, j_a)``, ``b`` that share no keypoint, ``W[a, a] = prior[a]``;
+    the leading eigenvector of W is discretised greedily (largest first, one-to-one, every new
+    pair within ``2 sigma`` of those chosen). With frames, a set whose triples flip orientation
+    (a mirror image) is set aside and the search repeated once without its pairs.
+
+    Parameters
+    ----------
+    geo_s, geo_t : (k_s, k_s), (k_t, k_t) array_like of float
+    frames_s, frames_t : Frames or None
+    cand_s, cand_t : (P,) array_like of int
+        Candidate pairs (distinct).
+    prior : (P,) array_like of float
+        Unary affinity of each candidate (e.g. 1 for the matcher's pairs, less for the others).
+    sigma : float
+        Geodesic tolerance (unit-area units).
+    max_orientation : float
+        Orientation tolerance of the greedy step.
+
+    Returns
+    -------
+    (S,), (S,) int64
+        The seed pairs, most confident first (empty when no orientation-keeping set is found).
+    """
+    gs, gt = np.asarray(geo_s, dtype=np.float64), np.asarray(geo_t, dtype=np.float64)
+    cs, ct = np.asarray(cand_s, dtype=np.int64), np.asarray(cand_t, dtype=np.int64)
+    _check(gs, gt, cs, ct)
+    if cs.size == 0:
+        return cs, ct
+    dist = np.abs(gs[np.ix_(cs, cs)] - gt[np.ix_(ct, ct)])
+    clash = (cs[:, None] == cs[None, :]) | (ct[:, None] == ct[None, :])
+    compat = np.where(clash, 0.0, np.maximum(0.0, 1.0 - dist / (2.0 * sigma)))
+    dist_ok = (dist <= 2.0 * sigma) & ~clash
+    np.fill_diagonal(compat, np.asarray(prior, dtype=np.float64))
+    oriented = frames_s is not None and frames_t is not None
+    active = np.ones(cs.size, dtype=bool)
+    for _ in range(2 if oriented else 1):
+        idx = np.flatnonzero(active)
+        if idx.size < 3:
+            break
+        _, vecs = np.linalg.eigh(compat[np.ix_(idx, idx)])
+        vec = np.abs(vecs[:, -1])  # the Perron vector of a nonnegative matrix has one sign
+        pick = idx[_greedy(cs[idx], ct[idx], vec, dist_ok[np.ix_(idx, idx)], frames_s, frames_t,
+                           max_orientation)]
+        if not oriented or _orientation_agreement(frames_s, frames_t, cs[pick], ct[pick]) >= 0:  # type: ignore[arg-type]
+            return cs[pick], ct[pick]
+        log.debug("seed set of %d pairs is a mirror image; searching again without it", pick.size)
+        active[pick] = False
+    return cs[:0], ct[:0]
 
 
 def trusted_mask(geodesic: ArrayLike, orientation: ArrayLike, params: ConsistencyParams) -> NDArray[np.bool_]:
@@ -148,6 +255,24 @@ def rematch_costs(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], frames
     return geo, ori
 
 
+def _candidates(ds: NDArray[np.float64], dt: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64],
+                n_descriptor: int, scale: float) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """The matcher's pairs (prior 1) and each source keypoint's nearest targets by descriptor
+    (prior ``exp(-distance / scale) / 2``)."""
+    pairs = {(int(a), int(b)): 1.0 for a, b in zip(s, t)}
+    if n_descriptor > 0 and ds.shape[0] and dt.shape[0]:
+        d = np.linalg.norm(ds[:, None, :] - dt[None, :, :], axis=2) / float(scale)
+        k = min(int(n_descriptor), dt.shape[0])
+        near = np.argsort(d, axis=1, kind="stable")[:, :k]
+        for i in range(ds.shape[0]):
+            for j in near[i]:
+                pairs.setdefault((i, int(j)), 0.5 * float(np.exp(-d[i, j])))
+    keys = sorted(pairs)
+    cs = np.array([a for a, _ in keys], dtype=np.int64)
+    ct = np.array([b for _, b in keys], dtype=np.int64)
+    return cs, ct, np.array([pairs[k] for k in keys])
+
+
 def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, frames_t: Frames | None,
                  desc_s: ArrayLike, desc_t: ArrayLike, src: ArrayLike, tgt: ArrayLike,
                  params: ConsistencyParams, scale: float = 1.0,
@@ -181,13 +306,26 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
     ds, dt = np.asarray(desc_s, dtype=np.float64), np.asarray(desc_t, dtype=np.float64)
     s, t = np.asarray(src, dtype=np.int64).reshape(-1), np.asarray(tgt, dtype=np.int64).reshape(-1)
     _check(gs, gt, s, t)
-    geo, ori = pair_consensus(gs, gt, frames_s, frames_t, s, t)
+    if params.seeds:
+        cand_s, cand_t, prior = _candidates(ds, dt, s, t, params.n_descriptor, scale)
+        seed_s, seed_t = consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior, params.max_geodesic,
+                                          params.max_orientation)
+    else:
+        seed_s, seed_t = s, t
+    geo, ori = pair_consensus(gs, gt, frames_s, frames_t, seed_s, seed_t)
     trust = trusted_mask(geo, ori, params)
     if trust.sum() < 3:  # too few to form a consensus: leave the matcher's answer alone
         return s, t, np.ones(s.size, dtype=bool), np.zeros(s.size)
-    out_s, out_t = s[trust], t[trust]
-    n_kept = out_s.size
-    cost = np.zeros(n_kept)
+    # the matcher's trusted pairs first (in their order), then the seeds it did not find
+    seed_s, seed_t = seed_s[trust], seed_t[trust]
+    seeds = {(int(a), int(b)) for a, b in zip(seed_s, seed_t)}
+    found = {(int(a), int(b)) for a, b in zip(s, t)}
+    in_order = np.array([(int(a), int(b)) in seeds for a, b in zip(s, t)], dtype=bool)
+    extra = np.array([(int(a), int(b)) not in found for a, b in zip(seed_s, seed_t)], dtype=bool)
+    out_s = np.concatenate([s[in_order], seed_s[extra]])
+    out_t = np.concatenate([t[in_order], seed_t[extra]])
+    n_kept = int(in_order.sum())
+    cost = np.zeros(out_s.size)
     for _ in range(params.rounds):
         rows = np.setdiff1d(np.arange(gs.shape[0]), out_s)
         cols = np.setdiff1d(np.arange(gt.shape[0]), out_t)

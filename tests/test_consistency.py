@@ -1,0 +1,118 @@
+"""The consistency step: consensus scores, seeds, re-matching and coverage, on a bumped sphere."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import icosphere
+
+from hiercorr.consistency import (ConsistencyParams, consistent_seeds, pair_consensus, refine_pairs,
+                                  trusted_mask)
+from hiercorr.errors import SolverError
+from hiercorr.orientation import keypoint_frames
+
+K = 40
+
+
+@pytest.fixture(scope="module")
+def shape():
+    """Keypoints on a bumped unit sphere: geodesics (angles), frames, and random descriptors."""
+    mesh = icosphere(3)
+    rng = np.random.default_rng(5)
+    v = mesh.vertices * (1.0 + 0.03 * rng.standard_normal(mesh.n_vertices))[:, None]
+    kp = rng.choice(mesh.n_vertices, K, replace=False)
+    u = mesh.vertices
+    fields = np.arccos(np.clip(u[kp] @ u.T, -1.0, 1.0)) / np.sqrt(4 * np.pi)  # unit-area units
+    frames = keypoint_frames(v, mesh.faces, fields, kp, 0.05)
+    geo = fields[:, kp]
+    desc = rng.normal(size=(K, 8))
+    return geo, frames, desc, v, mesh.faces, kp, fields
+
+
+def _mirror_frames(shape):
+    geo, frames, desc, v, f, kp, fields = shape
+    return keypoint_frames(v * np.array([-1.0, 1.0, 1.0]), f, fields, kp, 0.05)
+
+
+def test_consensus_flags_the_wrong_pairs(shape):
+    geo, frames, *_ = shape
+    s = np.arange(K)
+    t = s.copy()
+    t[[3, 17]] = t[[17, 3]]  # two pairs swapped
+    g, o = pair_consensus(geo, geo, frames, frames, s, t)
+    assert g.shape == o.shape == (K,)
+    bad = np.zeros(K, dtype=bool)
+    bad[[3, 17]] = True
+    assert g[bad].min() > g[~bad].max()
+    assert o[bad].min() > o[~bad].max()
+    assert not trusted_mask(g, o, ConsistencyParams(max_geodesic=0.02, max_orientation=0.3))[bad].any()
+
+
+def test_orientation_consensus_sees_a_mirror_image(shape):
+    geo, frames, *_ = shape
+    mirror = _mirror_frames(shape)
+    s = np.arange(K)
+    _, o_direct = pair_consensus(geo, geo, frames, frames, s, s)
+    _, o_mirror = pair_consensus(geo, geo, frames, mirror, s, s)
+    g, _ = pair_consensus(geo, geo, frames, mirror, s, s)
+    np.testing.assert_allclose(g, 0.0, atol=1e-12)  # geodesics are blind to it ...
+    assert o_mirror.min() > 3 * o_direct.max()  # ... orientation is not
+
+
+@pytest.mark.parametrize("seeds", [True, False])
+def test_refine_drops_gross_pairs_and_covers_every_keypoint(shape, seeds):
+    geo, frames, desc, *_ = shape
+    rng = np.random.default_rng(1)
+    s = rng.choice(K, 25, replace=False)  # a matcher that found 25 of 40 ...
+    t = s.copy()
+    wrong = s[:4]
+    t[:4] = np.roll(wrong, 1)  # ... 4 of them wrong
+    out_s, out_t, kept, cost = refine_pairs(geo, geo, frames, frames, desc, desc, s, t,
+                                            ConsistencyParams(max_geodesic=0.02, seeds=seeds))
+    np.testing.assert_array_equal(out_t, out_s)  # every pair right
+    assert out_s.size == K  # every keypoint covered
+    n = int(kept.sum())
+    assert kept[:n].all() and not kept[n:].any()  # the matcher's pairs first ...
+    assert n == 21 if not seeds else n >= 15  # (seeds may pick some of them up as new pairs)
+    assert set(out_s[kept].tolist()) <= set(s[4:].tolist())  # ... only its right ones
+    order = {v: i for i, v in enumerate(s.tolist())}
+    assert np.all(np.diff([order[x] for x in out_s[kept].tolist()]) > 0)  # in its order
+    assert cost.shape == (K,) and np.all(cost[kept] == 0)
+
+
+def test_seeds_recover_from_a_mostly_wrong_matcher(shape):
+    geo, frames, desc, *_ = shape
+    rng = np.random.default_rng(2)
+    s = np.arange(K)
+    t = rng.permutation(K)  # a matcher that got (nearly) everything wrong
+    out_s, out_t, _, _ = refine_pairs(geo, geo, frames, frames, desc, desc, s, t,
+                                      ConsistencyParams(max_geodesic=0.02))
+    assert out_s.size >= 0.9 * K
+    assert np.mean(out_s == out_t) >= 0.95
+
+
+def test_seed_set_prefers_the_orientation_keeping_answer(shape):
+    geo, frames, *_ = shape
+    s = np.arange(K)
+    seeds_s, seeds_t = consistent_seeds(geo, geo, frames, _mirror_frames(shape), s, s, np.ones(K), 0.02)
+    assert seeds_s.size == 0  # the only candidate set is a mirror image: nothing is trusted
+    seeds_s, seeds_t = consistent_seeds(geo, geo, frames, frames, s, s, np.ones(K), 0.02)
+    assert seeds_s.size == K
+
+
+def test_without_frames_only_geodesics_are_used(shape):
+    geo, _, desc, *_ = shape
+    s = np.arange(K)
+    g, o = pair_consensus(geo, geo, None, None, s, s)
+    np.testing.assert_array_equal(o, 0.0)
+    out_s, out_t, kept, _ = refine_pairs(geo, geo, None, None, desc, desc, s[:30], s[:30], ConsistencyParams())
+    np.testing.assert_array_equal(out_s, out_t)
+    assert out_s.size == K and kept.sum() == 30
+
+
+def test_bad_pairs_are_errors(shape):
+    geo, frames, *_ = shape
+    with pytest.raises(SolverError, match="same length"):
+        pair_consensus(geo, geo, frames, frames, [0, 1], [0])
+    with pytest.raises(SolverError, match="within the keypoints"):
+        pair_consensus(geo, geo, frames, frames, [0, K], [0, 1])

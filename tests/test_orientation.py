@@ -1,0 +1,124 @@
+"""Orientation frames: gradients, tangent directions, triple orientations, reflection vs rotation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import icosphere
+
+from hiercorr import Mesh
+from hiercorr.errors import OrientationError
+from hiercorr.orientation import (face_gradients, keypoint_frames, orientation_channels, outward_sign,
+                                  pair_orientation, triple_orientation)
+
+
+def _sphere_fields(v, kp):
+    """Exact geodesic distance fields of the unit sphere (angles) from the keypoints."""
+    u = v / np.linalg.norm(v, axis=1, keepdims=True)
+    return np.arccos(np.clip(u[kp] @ u.T, -1.0, 1.0))
+
+
+def _sphere_frames(v, f, kp, radius=0.3, fields=None):
+    """Frames on a (possibly bumped, moved) sphere with the sphere's geodesic fields."""
+    return keypoint_frames(v, f, _sphere_fields(v, kp) if fields is None else fields, kp, radius)
+
+
+@pytest.fixture(scope="module")
+def sphere_kp():
+    mesh = icosphere(3)
+    v = mesh.vertices
+    # keypoints near +z (north), +x and +y: seen from outside at the north pole, +x then +y is
+    # counter-clockwise (x cross y = z, the outward normal there)
+    kp = np.array([int(np.argmax(v @ d)) for d in ([0, 0, 1], [1, 0, 0], [0, 1, 0], [-1, 1, 1], [1, -1, 1])])
+    return mesh, kp
+
+
+def test_gradient_of_a_linear_field_is_exact():
+    v = np.array([[0.0, 0, 0], [2, 0, 0], [0, 1, 0]])
+    f = np.array([[0, 1, 2]])
+    field = v @ np.array([3.0, -2.0, 5.0])  # the z part is normal to the triangle
+    g = face_gradients(v, f, field[None, :])
+    np.testing.assert_allclose(g[0, 0], [3.0, -2.0, 0.0], atol=1e-12)
+
+
+def test_outward_sign_follows_the_winding():
+    mesh = icosphere(1)
+    assert outward_sign(mesh.vertices, mesh.faces) == 1.0
+    assert outward_sign(mesh.vertices, mesh.faces[:, ::-1]) == -1.0
+
+
+def test_frames_are_unit_tangent_and_outward(sphere_kp):
+    mesh, kp = sphere_kp
+    g, n = _sphere_frames(mesh.vertices, mesh.faces, kp)
+    p = mesh.vertices[kp]
+    assert np.all(np.einsum("ki,ki->k", n, p) > 0.99)  # outward normals of a unit sphere
+    off = ~np.eye(kp.size, dtype=bool)
+    np.testing.assert_allclose(np.linalg.norm(g[off], axis=1), 1.0, atol=1e-9)
+    assert np.abs(np.einsum("pqi,pi->pq", g, n)[off]).max() < 1e-9  # tangent
+    np.testing.assert_array_equal(g[np.arange(kp.size), np.arange(kp.size)], 0.0)
+    # from the north pole, the direction towards +x is about +x
+    assert g[0, 1] @ np.array([1.0, 0, 0]) > 0.95
+
+
+def test_triple_orientation_sign_and_symmetries(sphere_kp):
+    mesh, kp = sphere_kp
+    g, n = _sphere_frames(mesh.vertices, mesh.faces, kp)
+    assert pair_orientation(g, n, 0, 1, 2) > 0.9  # x then y around +z: counter-clockwise
+    t = triple_orientation(g, n, 0, 1, 2)
+    assert t > 0.5
+    assert triple_orientation(g, n, 1, 2, 0) == pytest.approx(t)  # cyclic
+    assert triple_orientation(g, n, 0, 2, 1) == pytest.approx(-t)  # antisymmetric
+    assert triple_orientation(g, n, 0, 1, 1) == pytest.approx(0.0)
+    ch = orientation_channels(g, n, [0, 1], [1, 2, 3, 4])
+    assert ch.shape == (2, 4, 4)
+    np.testing.assert_allclose(ch, -np.swapaxes(ch, 1, 2), atol=1e-12)
+
+
+def test_a_reflection_flips_and_a_rotation_keeps_every_orientation(sphere_kp):
+    mesh, kp = sphere_kp
+    # an irregular surface: the sphere bumped, so that nothing here is special to a sphere
+    rng = np.random.default_rng(3)
+    bump = 1.0 + 0.05 * rng.standard_normal(mesh.n_vertices)
+    v = mesh.vertices * bump[:, None]
+    g, n = _sphere_frames(v, mesh.faces, kp)
+    tri = np.array([(a, b, c) for a in range(5) for b in range(5) for c in range(5) if a < b < c]).T
+    t0 = triple_orientation(g, n, *tri)
+    assert np.abs(t0).max() > 0.9 and np.sum(np.abs(t0) > 0.2) >= 6
+    q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    rot = q * np.sign(np.linalg.det(q))  # a proper rotation
+    fields = _sphere_fields(v, kp)  # intrinsic: the same on the moved copies
+    g_r, n_r = _sphere_frames(v @ rot.T + 7.0, mesh.faces, kp, fields=fields)
+    np.testing.assert_allclose(triple_orientation(g_r, n_r, *tri), t0, atol=1e-9)
+    mirror = v * np.array([-1.0, 1.0, 1.0])
+    g_m, n_m = _sphere_frames(mirror, mesh.faces, kp, fields=fields)  # same faces: wound inwards
+    np.testing.assert_allclose(triple_orientation(g_m, n_m, *tri), -t0, atol=1e-9)
+    g_w, n_w = _sphere_frames(mirror, mesh.faces[:, ::-1], kp, fields=fields)  # re-wound outwards
+    np.testing.assert_allclose(triple_orientation(g_w, n_w, *tri), -t0, atol=1e-9)
+
+
+def test_bad_inputs_are_orientation_errors():
+    mesh = icosphere(1)
+    kp = np.array([0, 1, 2])
+    fields = np.ones((3, mesh.n_vertices))
+    with pytest.raises(OrientationError, match="expected distance fields"):
+        keypoint_frames(mesh.vertices, mesh.faces, fields[:2], kp)
+    bad = fields.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(OrientationError, match="finite"):
+        keypoint_frames(mesh.vertices, mesh.faces, bad, kp)
+    with pytest.raises(OrientationError, match="radius"):
+        keypoint_frames(mesh.vertices, mesh.faces, fields, kp, radius=0.0)
+    with pytest.raises(OrientationError, match="vertex ids"):
+        keypoint_frames(mesh.vertices, mesh.faces, fields, np.array([0, 1, mesh.n_vertices]))
+    assert issubclass(OrientationError, ValueError)
+
+
+def test_inputs_are_not_mutated(sphere_kp):
+    mesh, kp = sphere_kp
+    v = np.array(mesh.vertices)
+    u = v / np.linalg.norm(v, axis=1, keepdims=True)
+    fields = np.arccos(np.clip(u[kp] @ u.T, -1.0, 1.0))
+    before = fields.copy()
+    keypoint_frames(v, mesh.faces, fields, kp, 0.3)
+    np.testing.assert_array_equal(fields, before)
+    assert isinstance(Mesh(v, mesh.faces), Mesh)
