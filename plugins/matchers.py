@@ -186,8 +186,12 @@ class FlatMatcher:
     consistency : bool
         The consistency step of ``hierarchical`` (drop pairs against the consensus, re-match
         the rest against the trusted pairs); False is the plain flat IQP.
-    trust_geodesic, trust_orientation, seed_search
-        Its tolerances and seed search, as for ``hierarchical``.
+    trust_geodesic : float
+        Geodesic tolerance of the consistency step (unit-area units), as for ``hierarchical``.
+    trust_orientation : float
+        Orientation tolerance of the consistency step, as for ``hierarchical``.
+    seed_search : bool
+        Spectral seed search of the consistency step, as for ``hierarchical``.
     """
 
     name: ClassVar[str] = "flat"

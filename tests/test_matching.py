@@ -16,8 +16,8 @@ from scipy.spatial.distance import cdist
 from hiercorr import (ConfigError, Mesh, DecompositionTree, Descriptors, IQPProblem, IQPSolution, Keypoints,
                       PreparedShape, SolverError, Spectrum, TreeNode, make_registry)
 from hiercorr.matching import (MatchWeights, candidate_mask, descriptor_distances, descriptor_scale,
-                               internal_problem, leaf_problem, match_flat, match_trees, pair_distortion,
-                               quadratic_weight)
+                               internal_problem, leaf_problem, match_flat, match_trees, orientation_costs,
+                               pair_distortion, quadratic_weight, reference_pairs)
 from hiercorr.protocols import Matcher
 from hiercorr.registry import BUILTIN_MODULES
 
@@ -362,8 +362,75 @@ def test_matcher_plugins_are_registered_and_match(name):
     ("hierarchical", {"normalize_descriptors": 1}, "normalize_descriptors"),
     ("flat", {"leaf_beta": -2}, "leaf_beta"),
     ("flat", {"max_distortion": -0.1}, "max_distortion"),
+    ("hierarchical", {"orientation_weight": -1.0}, "orientation_weight"),
+    ("hierarchical", {"n_references": 0}, "n_references"),
+    ("hierarchical", {"consistency": "yes"}, "consistency"),
+    ("flat", {"trust_geodesic": -0.1}, "trust_geodesic"),
+    ("flat", {"trust_orientation": float("nan")}, "trust_orientation"),
+    ("flat", {"seed_search": 2}, "seed_search"),
 ])
 def test_matcher_parameters_are_validated(name, params, key):
     reg = _registry()
     with pytest.raises(ConfigError, match=key):
         reg.create("matcher", name, params)
+
+
+# -- issue 11: orientation terms ---------------------------------------------------------------
+def test_reference_pairs_are_the_nearest_distinct_anchors():
+    geo = np.array([[0, 1, 2, 3], [1, 0, 1, 2], [2, 1, 0, 1], [3, 2, 1, 0]], float)
+    r, c = reference_pairs(geo, 0, [3, 1, 1, 2], [7, 5, 6, 4], 2)
+    np.testing.assert_array_equal(r, [1, 2])
+    np.testing.assert_array_equal(c, [5, 4])  # the first pair of a repeated anchor is kept
+
+
+def test_orientation_costs_by_hand():
+    # frames of three keypoints where T(0, 1, 2) = 1 on one shape and -1 on the other
+    g = np.zeros((3, 3, 3))
+    e = np.eye(3)
+    for p, (a, b) in enumerate([(1, 2), (2, 0), (0, 1)]):
+        g[p, a], g[p, b] = e[0], e[1]
+    n = np.tile(e[2], (3, 1))
+    flipped = (g, -n)
+    cost = orientation_costs((g, n), flipped, [0], [0], [1, 2], [1, 2], 2.0)
+    np.testing.assert_allclose(cost, [[2.0 * 2.0]])  # weight * |1 - (-1)|
+    same = orientation_costs((g, n), (g, n), [0], [0], [1, 2], [1, 2], 2.0)
+    np.testing.assert_allclose(same, [[0.0]])
+    assert orientation_costs((g, n), (g, n), [0], [0], [1], [1], 2.0) is None  # one reference
+    assert orientation_costs((g, n), (g, n), [0], [0], [1, 2], [1, 2], 0.0) is None
+
+
+@pytest.fixture(scope="module")
+def mirror_rotate_results():
+    """The symmetric demo figure matched from a rotated copy and from a mirror-image copy."""
+    from hiercorr.demo import demo_pair
+    from hiercorr.pipeline import Pipeline
+
+    fast = {"preprocess": {"target_vertices": 3000}, "spectrum": {"n_eigenpairs": 40},
+            "keypoints": {"n_points": 60}}
+    target = demo_pair().target
+    q = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # a quarter turn about z
+    rotated = Mesh(target.vertices @ q.T + 3.0, target.faces)
+    mirrored = Mesh(target.vertices * np.array([-1.0, 1.0, 1.0]), target.faces)
+    pipe = Pipeline(fast)
+    t = pipe.prepare(target)
+    return target, {"default": {name: pipe.match(pipe.prepare(m), t).correspondences
+                                for name, m in (("rotated", rotated), ("mirrored", mirrored))}}
+
+
+def _offset(target, src_positions, corr):
+    """Median distance (in sqrt(area) units) between a matched source point and its target."""
+    d = np.linalg.norm(src_positions[corr.source] - target.vertices[corr.target], axis=1)
+    return float(np.median(d)) / np.sqrt(target.area)
+
+
+def test_a_rotated_copy_keeps_and_a_mirrored_copy_changes_the_answer(mirror_rotate_results):
+    target, out = mirror_rotate_results
+    rot, mir = out["default"]["rotated"], out["default"]["mirrored"]
+    # the rotated copy is matched vertex to itself (ids kept)
+    assert np.mean(rot.source == rot.target) > 0.9
+    # the mirror-image copy of a left/right symmetric figure is matched orientation-consistently:
+    # each point to the target point where it lies in space, not to its own id (the reflection)
+    mirrored_positions = target.vertices * np.array([-1.0, 1.0, 1.0])
+    assert _offset(target, mirrored_positions, mir) < 0.02
+    assert np.mean(mir.source == mir.target) < 0.5
+    assert len(mir) >= 0.6 * len(rot)

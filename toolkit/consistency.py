@@ -279,6 +279,10 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
                  ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]]:
     """Drop the pairs that disagree with the consensus, re-match the rest, cover the shape.
 
+    Two hypotheses are grown (trusted pairs, then re-matching): from the matcher's own pairs
+    and (``params.seeds``) from the spectral seed set; the one that ends with more pairs within
+    the tolerances is returned.
+
     Parameters
     ----------
     geo_s, geo_t : (k_s, k_s), (k_t, k_t) array_like of float
@@ -306,16 +310,34 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
     ds, dt = np.asarray(desc_s, dtype=np.float64), np.asarray(desc_t, dtype=np.float64)
     s, t = np.asarray(src, dtype=np.int64).reshape(-1), np.asarray(tgt, dtype=np.int64).reshape(-1)
     _check(gs, gt, s, t)
-    if params.seeds:
+    hypotheses = [(s, t)]  # the matcher's own pairs ...
+    if params.seeds:  # ... and the seed set of the spectral search
         cand_s, cand_t, prior = _candidates(ds, dt, s, t, params.n_descriptor, scale)
-        seed_s, seed_t = consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior, params.max_geodesic,
-                                          params.max_orientation)
-    else:
-        seed_s, seed_t = s, t
+        hypotheses.append(consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior,
+                                           params.max_geodesic, params.max_orientation))
+    best = None
+    for seed_s, seed_t in hypotheses:
+        out = _grow(gs, gt, frames_s, frames_t, ds, dt, s, t, seed_s, seed_t, params, scale)
+        # the larger consistent answer wins (a consensus criterion, as in RANSAC); ties: the first
+        if out is not None and (best is None or out[0].size > best[0].size):
+            best = out
+    if best is None:  # too few pairs to form a consensus: leave the matcher's answer alone
+        return s, t, np.ones(s.size, dtype=bool), np.zeros(s.size)
+    log.debug("consistency: kept %d of %d pairs, %d in all", int(best[2].sum()), s.size, best[0].size)
+    return best
+
+
+def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | None, frames_t: Frames | None,
+          ds: NDArray[np.float64], dt: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64],
+          seed_s: NDArray[np.int64], seed_t: NDArray[np.int64], params: ConsistencyParams, scale: float,
+          ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]] | None:
+    """Trust the seeds that agree with the others, then re-match the rest against them."""
+    if seed_s.size == 0:
+        return None
     geo, ori = pair_consensus(gs, gt, frames_s, frames_t, seed_s, seed_t)
     trust = trusted_mask(geo, ori, params)
-    if trust.sum() < 3:  # too few to form a consensus: leave the matcher's answer alone
-        return s, t, np.ones(s.size, dtype=bool), np.zeros(s.size)
+    if trust.sum() < 3:
+        return None
     # the matcher's trusted pairs first (in their order), then the seeds it did not find
     seed_s, seed_t = seed_s[trust], seed_t[trust]
     seeds = {(int(a), int(b)) for a, b in zip(seed_s, seed_t)}
@@ -343,5 +365,4 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
         cost = np.concatenate([cost, c[r[ok], k[ok]]])
     kept = np.zeros(out_s.size, dtype=bool)
     kept[:n_kept] = True
-    log.debug("consistency: kept %d of %d pairs, added %d", n_kept, s.size, out_s.size - n_kept)
     return out_s, out_t, kept, cost
