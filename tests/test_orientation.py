@@ -122,3 +122,28 @@ def test_inputs_are_not_mutated(sphere_kp):
     keypoint_frames(v, mesh.faces, fields, kp, 0.3)
     np.testing.assert_array_equal(fields, before)
     assert isinstance(Mesh(v, mesh.faces), Mesh)
+
+
+def test_prepared_shape_carries_frames_through_save_and_load(tmp_path):
+    from dataclasses import replace
+
+    from hiercorr import PreparedShape
+    from hiercorr.demo import demo_pair
+    from hiercorr.errors import PreparedShapeError
+    from hiercorr.pipeline import Pipeline
+
+    pipe = Pipeline({"preprocess": {"target_vertices": 2000}, "spectrum": {"n_eigenpairs": 30},
+                     "keypoints": {"n_points": 30}})
+    shape = pipe.prepare(demo_pair(resolution=2000).target)
+    k = len(shape.keypoints)
+    assert shape.has_orientation and shape.directions.shape == (k, k, 3) and shape.normals.shape == (k, 3)
+    assert not shape.directions.flags.writeable
+    again = PreparedShape.load(shape.save(tmp_path / "s.npz"))
+    np.testing.assert_array_equal(again.directions, shape.directions)
+    np.testing.assert_array_equal(again.normals, shape.normals)
+    with pytest.raises(PreparedShapeError, match="directions must be"):
+        replace(shape, directions=shape.directions[:-1], normals=shape.normals[:-1])
+    with pytest.raises(PreparedShapeError, match="together"):
+        replace(shape, normals=None)
+    bare = replace(shape, directions=None, normals=None)  # a shape without frames still works
+    assert not bare.has_orientation

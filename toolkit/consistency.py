@@ -280,8 +280,10 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
     """Drop the pairs that disagree with the consensus, re-match the rest, cover the shape.
 
     Two hypotheses are grown (trusted pairs, then re-matching): from the matcher's own pairs
-    and (``params.seeds``) from the spectral seed set; the one that ends with more pairs within
-    the tolerances is returned.
+    and (``params.seeds``) from the spectral seed set; a hypothesis whose trusted pairs are a
+    mirror image as a whole (mean ``T_s T_t`` over their triples < 0) is refused, and of the
+    others the one that ends with more pairs within the tolerances is returned (of two as large,
+    the one with the lower mean distortion).
 
     Parameters
     ----------
@@ -315,12 +317,17 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
         cand_s, cand_t, prior = _candidates(ds, dt, s, t, params.n_descriptor, scale)
         hypotheses.append(consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior,
                                            params.max_geodesic, params.max_orientation))
-    best = None
+    best, best_score = None, (-1, 0.0)
     for seed_s, seed_t in hypotheses:
         out = _grow(gs, gt, frames_s, frames_t, ds, dt, s, t, seed_s, seed_t, params, scale)
-        # the larger consistent answer wins (a consensus criterion, as in RANSAC); ties: the first
-        if out is not None and (best is None or out[0].size > best[0].size):
-            best = out
+        if out is None:
+            continue
+        # the larger consistent answer wins (a consensus criterion, as in RANSAC); of two as
+        # large, the one with the lower mean distortion (in units of the tolerances)
+        g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1])
+        score = (out[0].size, -float(np.mean(g) / params.max_geodesic + np.mean(o) / params.max_orientation))
+        if score > best_score:
+            best, best_score = out, score
     if best is None:  # too few pairs to form a consensus: leave the matcher's answer alone
         return s, t, np.ones(s.size, dtype=bool), np.zeros(s.size)
     log.debug("consistency: kept %d of %d pairs, %d in all", int(best[2].sum()), s.size, best[0].size)
@@ -338,6 +345,9 @@ def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | N
     trust = trusted_mask(geo, ori, params)
     if trust.sum() < 3:
         return None
+    if frames_s is not None and frames_t is not None and \
+            _orientation_agreement(frames_s, frames_t, seed_s[trust], seed_t[trust]) < 0:
+        return None  # a mirror image as a whole: consistent in geodesics, flipped in orientation
     # the matcher's trusted pairs first (in their order), then the seeds it did not find
     seed_s, seed_t = seed_s[trust], seed_t[trust]
     seeds = {(int(a), int(b)) for a, b in zip(seed_s, seed_t)}
