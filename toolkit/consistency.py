@@ -66,6 +66,9 @@ class ConsistencyParams:
     seeds : bool
         Look for the seed set by spectral matching (False: trust the matcher's pairs that
         agree with the consensus of the others).
+    quantile : float
+        Quantile of a pair's distortions against the others that is compared with the
+        tolerances (0.5, the median; higher is stricter against blocks of wrong pairs).
     """
 
     max_geodesic: float = 0.05
@@ -76,6 +79,7 @@ class ConsistencyParams:
     rounds: int = 2
     n_descriptor: int = 3
     seeds: bool = True
+    quantile: float = 0.5
 
 
 def _check(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], src: NDArray[np.int64],
@@ -89,7 +93,8 @@ def _check(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], src: NDArray[
 
 
 def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, frames_t: Frames | None,
-                   src: ArrayLike, tgt: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+                   src: ArrayLike, tgt: ArrayLike, quantile: float = 0.5,
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """How much each matched pair disagrees with all the others.
 
     Parameters
@@ -100,6 +105,8 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
         Orientation frames; without them the orientation distortion is 0.
     src, tgt : (M,) array_like of int
         Matched pairs.
+    quantile : float
+        The quantile of the distortions taken (0.5: the median).
 
     Returns
     -------
@@ -118,14 +125,14 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
     if m >= 2:
         diff = np.abs(gs[np.ix_(s, s)] - gt[np.ix_(t, t)])
         np.fill_diagonal(diff, np.nan)
-        geo = np.nanmedian(diff, axis=1)
+        geo = np.nanquantile(diff, quantile, axis=1)
     if m >= 3 and frames_s is not None and frames_t is not None:
         i1, i2 = np.triu_indices(m, k=1)
         for k in range(m):
             sel = (i1 != k) & (i2 != k)
             ts = triple_orientation(*frames_s, s[k], s[i1[sel]], s[i2[sel]])
             tt = triple_orientation(*frames_t, t[k], t[i1[sel]], t[i2[sel]])
-            ori[k] = float(np.median(np.abs(ts - tt)))
+            ori[k] = float(np.quantile(np.abs(ts - tt), quantile))
     return geo, ori
 
 
@@ -324,7 +331,7 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
             continue
         # the larger consistent answer wins (a consensus criterion, as in RANSAC); of two as
         # large, the one with the lower mean distortion (in units of the tolerances)
-        g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1])
+        g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1], params.quantile)
         score = (out[0].size, -float(np.mean(g) / params.max_geodesic + np.mean(o) / params.max_orientation))
         if score > best_score:
             best, best_score = out, score
@@ -341,7 +348,7 @@ def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | N
     """Trust the seeds that agree with the others, then re-match the rest against them."""
     if seed_s.size == 0:
         return None
-    geo, ori = pair_consensus(gs, gt, frames_s, frames_t, seed_s, seed_t)
+    geo, ori = pair_consensus(gs, gt, frames_s, frames_t, seed_s, seed_t, params.quantile)
     trust = trusted_mask(geo, ori, params)
     if trust.sum() < 3:
         return None
