@@ -41,9 +41,9 @@ DISK_RADIUS = 0.04
 averaged at a keypoint (the one-ring is always included). About four edge lengths of a
 5k-vertex unit-area mesh, small against the ~0.1-0.5 between keypoints. Chosen on wolf and cat
 (``benchmarks/calibrate_orientation.py``, docs/calibration.md "Issue 11"): the share of
-keypoint triples keeping their orientation sign under pose change, noise 3/5 and shot noise 3
-is best or level with the best at 0.04 among 0.005-0.08 (e.g. wolf noise 5: 0.92 at 0.005-0.02,
-0.96 at 0.04); a mirrored copy flips every triple at every radius."""
+keypoint triples keeping their orientation sign barely depends on the radius under pose change,
+grows with it under noise (wolf noise 5: 0.92 at 0.005-0.02, 0.96 at 0.04 and 0.08), and 0.04
+keeps the disk inside thin parts; a mirrored copy flips every triple at every radius."""
 
 
 def outward_sign(vertices: ArrayLike, faces: ArrayLike) -> float:
