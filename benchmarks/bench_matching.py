@@ -85,7 +85,7 @@ def main() -> None:
         specs.append((spec, DATA / "meshes" / "tosca" / f"{src}.off", DATA / "meshes" / "tosca" / f"{tgt}.off",
                       DATA / "maps" / "tosca" / f"{cls}.sym.txt"))
     if args.manifest:
-        from hiercorr.manifest import load_manifest
+        from hiercorr.bench.manifest import load_manifest
 
         man = load_manifest(args.manifest)
         specs = [(f"{p.source.name}:{p.target.name}", p.source.mesh, p.target.mesh, p.target.symmetry, p)
@@ -97,7 +97,7 @@ def main() -> None:
         sym = read_vertex_map(sym_p) if sym_p is not None else None
         truth = None
         if entry is not None:
-            from hiercorr.manifest import pair_ground_truth
+            from hiercorr.bench.manifest import pair_ground_truth
 
             truth, _ = pair_ground_truth(entry, read_mesh(src_p).n_vertices, target.n_vertices)
         for method in args.methods:

@@ -16,6 +16,7 @@ __all__ = [
     "UnknownPluginError",
     "DuplicatePluginError",
     "TooFewKeypointsError",
+    "OrientationError",
     "SolverError",
     "PreparedShapeError",
     "OutputExistsError",
@@ -114,3 +115,7 @@ class UsageError(HiercorrError, ValueError):
 
 class HiercorrWarning(UserWarning):
     """A recoverable problem; also recorded in :attr:`MatchResult.warnings`."""
+
+
+class OrientationError(HiercorrError, ValueError):
+    """Orientation frames (:mod:`hiercorr.orientation`) got inconsistent or non-finite input."""
