@@ -12,7 +12,12 @@ fast marching 0.77 %, heat method 0.73 %, Dijkstra 6.9 % (edge paths zig-zag, so
 always over-estimates).
 
 The maths lives in the module-level functions (:func:`fast_marching_distances`,
-:func:`heat_distances`, :func:`dijkstra_distances`); the plugin classes only hold parameters.
+:func:`heat_distances`, :func:`dijkstra_distances`, and
+:func:`hiercorr.spectral_distances.spectral_distances`); the plugin classes only hold parameters.
+
+A solver whose class sets ``uses_spectrum = True`` (the ``spectral`` solver) is called by the
+pipeline as ``distances(mesh, sources, spectrum=spectrum)`` with the Laplace-Beltrami
+eigenpairs it has already prepared (no second eigensolve); called without it, it computes them.
 """
 
 from __future__ import annotations
@@ -26,10 +31,12 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 from numpy.typing import ArrayLike, NDArray
 
-from hiercorr.errors import HiercorrError, InvalidMeshError, PluginError
+from hiercorr.errors import ConfigError, HiercorrError, InvalidMeshError, PluginError
 from hiercorr.hookspecs import hookimpl
 from hiercorr.mesh import Mesh
-from hiercorr.params import check_bool, check_float
+from hiercorr.params import check_bool, check_choice, check_float, check_int
+from hiercorr.results import Spectrum
+from hiercorr.spectral_distances import SPECTRAL_KINDS, spectral_distances
 
 __all__ = [
     "check_sources",
@@ -40,6 +47,8 @@ __all__ = [
     "FastMarchingGeodesics",
     "HeatGeodesics",
     "DijkstraGeodesics",
+    "SpectralDistances",
+    "SPECTRAL_SCALES",
 ]
 
 log = logging.getLogger(__name__)
@@ -274,8 +283,77 @@ class DijkstraGeodesics:
         return dijkstra_distances(mesh, sources)
 
 
+SPECTRAL_SCALES: dict[str, float] = {"biharmonic": 2.1, "commute_time": 0.5}
+"""Factor that brings each spectral distance to geodesic units on a unit-area shape: the median
+ratio of heat-method geodesic to spectral distance (100 eigenpairs) among the keypoints of
+TOPKIDS kid01, kid02, kid06 (biharmonic 2.19, 2.04, 2.11; commute time 0.51, 0.50, 0.46),
+checked on TOSCA wolf0, centaur0 (docs/paper-reading.md, "Issue 15"). Diffusion distances at
+time t are divided by their own median instead (their scale changes with t)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SpectralDistances:
+    """Biharmonic, commute-time or diffusion distances from the prepared spectrum.
+
+    Less shortened than geodesics by thin glued contacts (topological noise); scaled to about
+    geodesic units (:data:`SPECTRAL_SCALES`) so the clustering radii and matching costs keep
+    their meaning. Needs a connected mesh (one spectrum).
+
+    Parameters
+    ----------
+    kind : {"biharmonic", "commute_time", "diffusion"}
+    n_eigenpairs : int
+        How many of the prepared eigenpairs to use (0: all of them).
+    t : float
+        Diffusion time in units of 1 / lambda_1 (``kind = "diffusion"`` only).
+    """
+
+    name: ClassVar[str] = "spectral"
+    uses_spectrum: ClassVar[bool] = True
+    kind: str = "biharmonic"
+    n_eigenpairs: int = 0
+    t: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_choice(self.name, "kind", self.kind, SPECTRAL_KINDS)
+        check_int(self.name, "n_eigenpairs", self.n_eigenpairs, low=0)
+        if self.n_eigenpairs == 1:
+            raise ConfigError(f"The 'n_eigenpairs' parameter of {self.name} must be 0 (all) or >= 2. Got 1 instead.")
+        check_float(self.name, "t", self.t, low=0.0, closed="neither")
+
+    def distances(self, mesh: Mesh, sources: NDArray[np.int64],
+                  spectrum: Spectrum | None = None) -> NDArray[np.float64]:
+        """(s, n) float64 distances from each of ``sources`` (s,) to every vertex.
+
+        ``spectrum`` is the mesh's prepared spectrum; without it 100 eigenpairs (or
+        ``n_eigenpairs``) are computed here.
+        """
+        src = check_sources(sources, mesh.n_vertices)
+        if mesh.n_components > 1:
+            raise InvalidMeshError(
+                f"spectral distances need a connected mesh, got {mesh.n_components} components"
+            )
+        if spectrum is None:
+            from hiercorr.spectral import eigenpairs
+
+            spectrum = eigenpairs(mesh.vertices, mesh.faces, self.n_eigenpairs or 100)
+        if spectrum.eigenvectors.shape[0] != mesh.n_vertices:
+            raise PluginError(
+                f"the spectrum has {spectrum.eigenvectors.shape[0]} vertices, the mesh {mesh.n_vertices}"
+            )
+        k = spectrum.k if self.n_eigenpairs == 0 else min(self.n_eigenpairs, spectrum.k)
+        lam, phi = spectrum.eigenvalues[:k], spectrum.eigenvectors[:, :k]
+        if self.kind == "diffusion":
+            lam1 = float(lam[lam > 1e-8 * lam.max()][0])
+            d = spectral_distances(lam, phi, src, kind="diffusion", t=self.t / lam1)
+            med = float(np.median(d[:, src])) if src.size > 1 else float(np.median(d))
+            return d / med * 0.5 if med > 0 else d  # median keypoint distance ~0.5, as geodesics
+        return spectral_distances(lam, phi, src, kind=self.kind, scale=SPECTRAL_SCALES[self.kind])
+
+
 @hookimpl
 def hiercorr_register_geodesic_solvers(register: Callable[[type], None]) -> None:
     register(FastMarchingGeodesics)
     register(HeatGeodesics)
     register(DijkstraGeodesics)
+    register(SpectralDistances)

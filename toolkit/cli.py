@@ -410,11 +410,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--config", metavar="FILE")
     executor_opts(sp)
 
-    from .perturb import GENERATED_TRANSFORMATIONS
+    from .perturb import ALL_GENERATED
 
     sp = add("perturb", cmd_perturb, "apply one SHREC'10-style transformation at strength 1-5")
     sp.add_argument("mesh")
-    sp.add_argument("transformation", choices=GENERATED_TRANSFORMATIONS)
+    sp.add_argument("transformation", choices=ALL_GENERATED)
     sp.add_argument("strength", type=int, choices=range(1, 6), metavar="STRENGTH")
     sp.add_argument("-o", "--output", required=True, metavar="OUT.off")
     sp.add_argument("--ground-truth-out", metavar="MAP.txt", help="default: OUT.gt.txt")
@@ -426,7 +426,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("null", metavar="NULL.off")
     sp.add_argument("--out", required=True, metavar="DIR")
     sp.add_argument("--symmetry", metavar="MAP", help="left/right symmetry map of the null shape")
-    sp.add_argument("--transformations", nargs="+", choices=GENERATED_TRANSFORMATIONS, metavar="T")
+    sp.add_argument("--transformations", nargs="+", choices=ALL_GENERATED, metavar="T")
     sp.add_argument("--strengths", nargs="+", type=int, default=[1, 2, 3, 4, 5], metavar="S")
     sp.add_argument("--pose", action="append", metavar="MESH[:MAP]",
                     help="an isometry pair: another pose and its ground truth (default identity)")

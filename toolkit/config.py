@@ -27,6 +27,7 @@ from typing import Any, Mapping
 
 from .errors import ConfigError
 from .params import check_bool, check_float, check_int
+from .partial import PARTIAL_DEFAULTS
 from .registry import Registry
 
 __all__ = [
@@ -71,13 +72,15 @@ CORE_DEFAULTS: dict[str, dict[str, Any]] = {
     "density": {"enabled": True, "cutoff": "auto"},
     "tree": {"leaf_area": 0.1, "max_depth": 8},
     "plugins": {"disable": []},
+    "partial": dict(PARTIAL_DEFAULTS),  # issue 15: see hiercorr.partial
 }
 """Core settings. ``target_vertices``: simplify to about this many vertices (Section 5.1:
 10,000). ``n_eigenpairs``: Laplace-Beltrami eigenpairs for HKS/WKS. ``density.cutoff``: the
 density filter's cut-off (Eq. 1), a number or ``"auto"`` (the rule of
 :func:`hiercorr.density.density_cutoff`). ``leaf_area``: a node whose patch is smaller than
 this fraction of the shape is a leaf (Algorithm 1, line 3). ``plugins.disable``: plugin module
-or entry-point names to leave out."""
+or entry-point names to leave out. ``partial``: keep only mutually consistent matches after the
+matcher and leave the other keypoints unmatched (:data:`hiercorr.partial.PARTIAL_DEFAULTS`)."""
 
 PREPARE_SECTIONS: tuple[str, ...] = (
     "preprocess", "spectrum", "density", "tree",
@@ -136,6 +139,14 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
     elif section == "tree":
         check_float(owner, "leaf_area", out["leaf_area"], low=0.0, high=1.0, closed="neither")
         check_int(owner, "max_depth", out["max_depth"], low=1)
+    elif section == "partial":
+        check_bool(owner, "enabled", out["enabled"])
+        check_bool(owner, "grow", out["grow"])
+        check_float(owner, "sharpness", out["sharpness"], low=0.0, closed="neither")
+        check_float(owner, "tolerance", out["tolerance"], low=0.0)
+        check_int(owner, "descriptor_candidates", out["descriptor_candidates"], low=0)
+        check_float(owner, "border_radius", out["border_radius"], low=0.0)
+        check_float(owner, "min_trust", out["min_trust"], low=0.0, high=1.0)
     elif section == "plugins":
         disable = out["disable"]
         if not isinstance(disable, (list, tuple)) or not all(isinstance(d, str) for d in disable):

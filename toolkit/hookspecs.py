@@ -44,7 +44,13 @@ def hiercorr_register_descriptors(register: Register) -> None:
 
 @hookspec
 def hiercorr_register_geodesic_solvers(register: Register) -> None:
-    """Register geodesic solvers: ``distances(mesh: Mesh, sources: (s,) int64) -> (s, n) float64``."""
+    """Register geodesic solvers: ``distances(mesh: Mesh, sources: (s,) int64) -> (s, n) float64``.
+
+    A solver class that sets ``uses_spectrum: ClassVar[bool] = True`` is called by the pipeline
+    as ``distances(mesh, sources, spectrum=spectrum)`` with the prepared Laplace-Beltrami
+    :class:`~hiercorr.results.Spectrum` of ``mesh`` (spectral distances without a second
+    eigensolve); it must still work when called without ``spectrum``.
+    """
 
 
 @hookspec

@@ -26,7 +26,7 @@ from .errors import ConfigError, OutputExistsError
 from .fileio import atomic_write_bytes, atomic_write_text
 from .meshio import read_mesh, read_vertex_map, write_mesh, write_vertex_map
 from .params import check_int
-from .perturb import GENERATED_TRANSFORMATIONS, LEVELS, STRENGTHS, perturb
+from .perturb import ALL_GENERATED, GENERATED_TRANSFORMATIONS, LEVELS, STRENGTHS, perturb
 
 __all__ = ["make_benchmark"]
 
@@ -121,7 +121,8 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
         The null shape's left/right symmetry map; copied to ``maps/<name>.sym.txt`` and named
         as the null shape's ``symmetry``, so that evaluation can take the symmetric flip.
     transformations : sequence of str, optional
-        Names from :data:`hiercorr.perturb.GENERATED_TRANSFORMATIONS`; default all of them.
+        Names from :data:`hiercorr.perturb.ALL_GENERATED`; default the SHREC'10 set
+        (:data:`hiercorr.perturb.GENERATED_TRANSFORMATIONS`; the partial shapes only when named).
     strengths : sequence of int
         Levels in 1-5; default all five.
     seed : int
@@ -153,10 +154,10 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
     out = Path(out_dir)
     names = list(GENERATED_TRANSFORMATIONS if transformations is None else transformations)
     for t in names:
-        if t not in GENERATED_TRANSFORMATIONS:
+        if t not in ALL_GENERATED:
             raise ConfigError(
                 f"The 'transformations' parameter of make_benchmark must list names from "
-                f"{list(GENERATED_TRANSFORMATIONS)} (isometry pairs come from poses=). Got {t!r} instead."
+                f"{list(ALL_GENERATED)} (isometry pairs come from poses=). Got {t!r} instead."
             )
     levels = [check_int("make_benchmark", "strengths", k, low=1, high=5) for k in strengths]
     seed = check_int("make_benchmark", "seed", seed, low=0)

@@ -27,6 +27,7 @@ from .mesh import Mesh
 from .params import check_choice, check_int
 from .perturb_ops import (
     apply_local_scale,
+    area_quantile,
     bridge_faces,
     degenerate_faces,
     displace_along_normals,
@@ -35,11 +36,14 @@ from .perturb_ops import (
     local_scale_weights,
     remove_vertices,
     scale_about,
+    visible_vertices,
 )
 
 __all__ = [
     "TRANSFORMATIONS",
     "GENERATED_TRANSFORMATIONS",
+    "PARTIAL_TRANSFORMATIONS",
+    "ALL_GENERATED",
     "STRENGTHS",
     "LEVELS",
     "Perturbed",
@@ -55,9 +59,18 @@ TRANSFORMATIONS: tuple[str, ...] = (
 """The SHREC'10 transformations, snake_case. ``isometry`` pairs come only from a manifest."""
 
 GENERATED_TRANSFORMATIONS: tuple[str, ...] = TRANSFORMATIONS[1:]
-"""The transformations :func:`perturb` can make."""
+"""The SHREC'10 transformations :func:`perturb` can make (make-benchmark's default set)."""
+
+PARTIAL_TRANSFORMATIONS: tuple[str, ...] = ("partial", "partial_ball", "partial_view")
+"""Partial shapes (issue 15): a part cut off by a plane, a geodesic ball cut out, or what one
+camera sees; the strength is the share of the area removed."""
+
+ALL_GENERATED: tuple[str, ...] = GENERATED_TRANSFORMATIONS + PARTIAL_TRANSFORMATIONS
+"""Every transformation :func:`perturb` can make."""
 
 STRENGTHS: tuple[int, ...] = (1, 2, 3, 4, 5)
+
+_PARTIAL_SHARES = (0.1, 0.175, 0.25, 0.325, 0.4)
 
 # Level tables: index 0 is strength 1. L = sqrt(area), h = mean edge length.
 LEVELS: dict[str, dict[str, tuple[float, ...]]] = {
@@ -77,6 +90,11 @@ LEVELS: dict[str, dict[str, tuple[float, ...]]] = {
     "sampling": {"keep": (0.7, 0.5, 0.35, 0.25, 0.15)},
     # number of handles glued between parts close in space and far along the surface.
     "topology": {"welds": (1, 2, 4, 6, 9)},
+    # share of the area removed: beyond a random plane; inside a geodesic ball; hidden from a
+    # random orthographic camera (the hidden surface farthest from the camera first).
+    "partial": {"share": _PARTIAL_SHARES},
+    "partial_ball": {"share": _PARTIAL_SHARES},
+    "partial_view": {"share": _PARTIAL_SHARES},
 }
 """What each strength level means, per transformation (documented in docs/perturbations.md)."""
 
@@ -275,6 +293,58 @@ def _topology(mesh: Mesh, k: int, rng: np.random.Generator) -> _Result:
     return out, _identity(mesh.n_vertices), True, note
 
 
+def _random_direction(rng: np.random.Generator) -> NDArray[np.float64]:
+    d = rng.normal(size=3)
+    return d / np.linalg.norm(d)
+
+
+def _cut(mesh: Mesh, removed: NDArray[np.bool_], what: str) -> tuple[Mesh, NDArray[np.int64], str]:
+    out, kept = remove_vertices(mesh, removed)
+    share = 1.0 - out.area / mesh.area
+    return out, kept, (f"{what}; largest component kept: {share:.1%} of the area removed "
+                       f"({mesh.n_vertices - out.n_vertices} vertices); surviving vertices keep their "
+                       "positions, exact")
+
+
+def _partial_plane(mesh: Mesh, k: int, rng: np.random.Generator) -> _Result:
+    share = LEVELS["partial"]["share"][k]
+    d = _random_direction(rng)
+    h = mesh.vertices @ d
+    cut = area_quantile(-h, mesh.vertex_areas, share)
+    out, kept, note = _cut(mesh, -h <= cut, f"cut by the plane normal to {np.round(d, 4).tolist()} "
+                           f"so that {share:.1%} of the area lies beyond it")
+    return out, kept, True, note
+
+
+def _partial_ball(mesh: Mesh, k: int, rng: np.random.Generator) -> _Result:
+    share = LEVELS["partial_ball"]["share"][k]
+    centre = int(rng.integers(mesh.n_vertices))
+    d = graph_distances(mesh, np.array([centre]))
+    r = area_quantile(d, mesh.vertex_areas, share)
+    out, kept, note = _cut(mesh, d <= r, f"surface ball around vertex {centre} of radius {r:.6g} "
+                           f"holding {share:.1%} of the area cut out")
+    return out, kept, True, note
+
+
+def _partial_view(mesh: Mesh, k: int, rng: np.random.Generator) -> _Result:
+    share = LEVELS["partial_view"]["share"][k]
+    d = _random_direction(rng)
+    h = float(mesh.edge_lengths.mean())
+    visible = visible_vertices(mesh, d, tolerance=0.5 * h)
+    depth = -(mesh.vertices @ d)                        # larger = farther from the camera
+    hidden = ~visible
+    w = np.where(hidden, mesh.vertex_areas, 0.0)
+    if w.sum() <= share * mesh.area:  # the camera sees more than 1 - share: remove all it cannot
+        removed = hidden
+    else:  # the hidden surface farthest from the camera, up to the share
+        cut = area_quantile(-depth, w, share * mesh.area / w.sum())
+        removed = hidden & (-depth <= cut)
+    out, kept, note = _cut(mesh, removed, f"single view from direction {np.round(d, 4).tolist()}: "
+                           f"{float(hidden @ mesh.vertex_areas) / mesh.area:.1%} of the area hidden, of which the "
+                           f"part farthest from the camera up to {share:.1%} of the area removed")
+    return out, kept, True, note
+
+
 _MAKERS: dict[str, Callable[[Mesh, int, np.random.Generator], _Result]] = {
     "noise": _noise,
     "shot_noise": _shot_noise,
@@ -284,6 +354,9 @@ _MAKERS: dict[str, Callable[[Mesh, int, np.random.Generator], _Result]] = {
     "micro_holes": _micro_holes,
     "sampling": _sampling,
     "topology": _topology,
+    "partial": _partial_plane,
+    "partial_ball": _partial_ball,
+    "partial_view": _partial_view,
 }
 
 
@@ -295,8 +368,9 @@ def perturb(mesh: Mesh, transformation: str, strength: int, *, seed: int = 0) ->
     mesh : Mesh
         The null shape (not modified).
     transformation : str
-        One of :data:`GENERATED_TRANSFORMATIONS`: "topology", "holes", "micro_holes", "scale",
-        "local_scale", "sampling", "noise", "shot_noise".
+        One of :data:`ALL_GENERATED`: "topology", "holes", "micro_holes", "scale",
+        "local_scale", "sampling", "noise", "shot_noise", and the partial shapes "partial"
+        (plane cut), "partial_ball", "partial_view".
     strength : int
         1 (mild) to 5 (severe); :data:`LEVELS` and docs/perturbations.md say what each means.
     seed : int
@@ -324,7 +398,7 @@ def perturb(mesh: Mesh, transformation: str, strength: int, *, seed: int = 0) ->
             "The 'transformation' parameter of perturb cannot be 'isometry': a change of pose "
             "cannot be generated, give real poses to make_benchmark(poses=...) instead."
         )
-    check_choice("perturb", "transformation", transformation, GENERATED_TRANSFORMATIONS)
+    check_choice("perturb", "transformation", transformation, ALL_GENERATED)
     strength = check_int("perturb", "strength", strength, low=1, high=5)
     seed = check_int("perturb", "seed", seed, low=0)
     mesh_out, gt, exact, note = _MAKERS[transformation](mesh, strength - 1, _rng(seed))

@@ -29,6 +29,8 @@ __all__ = [
     "find_glue_pairs",
     "bridge_faces",
     "degenerate_faces",
+    "area_quantile",
+    "visible_vertices",
 ]
 
 log = logging.getLogger(__name__)
@@ -341,3 +343,57 @@ def bridge_faces(vertices: NDArray[np.float64], faces: NDArray[np.int64],
     keep = np.ones(faces.shape[0], dtype=bool)
     keep[flat] = False
     return np.vstack([faces[keep], t1, t2]).astype(np.int64)
+
+
+def area_quantile(values: NDArray[np.float64], weights: NDArray[np.float64], share: float) -> float:
+    """The value below which ``share`` of the total weight lies (weighted quantile).
+
+    Parameters
+    ----------
+    values : (n,) float64
+        E.g. each vertex's height along a direction or its distance from a centre.
+    weights : (n,) float64
+        Nonnegative (vertex areas).
+    share : float
+        In [0, 1].
+
+    Returns
+    -------
+    float
+        The smallest value whose cumulative weight (ascending order) reaches ``share``.
+    """
+    order = np.argsort(values, kind="stable")
+    cum = np.cumsum(weights[order])
+    k = int(np.searchsorted(cum, share * cum[-1], side="left"))
+    return float(values[order[min(k, order.size - 1)]])
+
+
+def visible_vertices(mesh: Mesh, direction: NDArray[np.float64], tolerance: float) -> NDArray[np.bool_]:
+    """Vertices an orthographic camera looking along ``-direction`` sees (Open3D ray casting).
+
+    A ray is cast from far out along ``direction`` towards each vertex; the vertex is visible
+    when the first hit lies within ``tolerance`` of it.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    direction : (3,) float64
+        Unit vector from the shape towards the camera.
+    tolerance : float
+        Distance (mesh units) within which the first hit counts as the vertex itself.
+
+    Returns
+    -------
+    (n,) bool
+    """
+    import open3d as o3d
+
+    v = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(np.ascontiguousarray(mesh.faces, dtype=np.uint32)))
+    extent = float(np.linalg.norm(mesh.vertices.max(0) - mesh.vertices.min(0)))
+    d = np.asarray(direction, dtype=np.float64)
+    origins = mesh.vertices + 2.0 * extent * d[None, :]
+    rays = np.hstack([origins, np.repeat(-d[None, :], mesh.n_vertices, axis=0)]).astype(np.float32)
+    hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+    return np.abs(hit - 2.0 * extent) <= tolerance

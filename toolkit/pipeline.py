@@ -226,7 +226,12 @@ class Pipeline:
                 f"at least {MIN_KEYPOINTS} are needed (a finer mesh or more n_points may help)"
             )
         with _timed(timings, "geodesics"):
-            dist = np.asarray(self._plugins["geodesics"].distances(work, keypoints.indices), dtype=np.float64)
+            solver = self._plugins["geodesics"]
+            if getattr(solver, "uses_spectrum", False):  # hand over the prepared spectrum (hookspecs)
+                dist = solver.distances(work, keypoints.indices, spectrum=spectrum)
+            else:
+                dist = solver.distances(work, keypoints.indices)
+            dist = np.asarray(dist, dtype=np.float64)
             geodesics = dist[:, keypoints.indices]
             geodesics = 0.5 * (geodesics + geodesics.T)
             np.fill_diagonal(geodesics, 0.0)
@@ -314,6 +319,10 @@ class Pipeline:
         with _timed(timings, "matching"):
             found = self._plugins["matching"].match(a, b, self._plugins["solver"])
         pairs = found.pairs
+        unmatched, reasons = np.setdiff1d(np.arange(len(a.keypoints)), pairs.source), None
+        if self.config["partial"]["enabled"]:  # issue 15: consistent matches only (hiercorr.partial)
+            with _timed(timings, "partial"):
+                pairs, unmatched, reasons = self._partial(a, b, pairs)
         src = a.keypoint_vertices_original[pairs.source]
         tgt = b.keypoint_vertices_original[pairs.target]
         corr = Correspondences(src, tgt, pairs.level, pairs.cost)
@@ -327,4 +336,28 @@ class Pipeline:
             keypoint_pairs=np.column_stack([pairs.source, pairs.target]),
             timings=timings, warnings=tuple(warnings), config=self.config,
             plugin_versions=self.plugin_versions,
+            unmatched=a.keypoint_vertices_original[unmatched],
+            unmatched_reasons=reasons if reasons is not None else ("not_assigned",) * unmatched.size,
         )
+
+    def _partial(self, a: PreparedShape, b: PreparedShape,
+                 pairs: Correspondences) -> tuple[Correspondences, np.ndarray, tuple[str, ...]]:
+        """The matcher's pairs filtered by :func:`hiercorr.partial.filter_prepared`; a pair
+        found again from the anchors gets level -1 and its point-descriptor cost."""
+        from scipy.spatial.distance import cdist
+
+        from .partial import filter_prepared
+
+        kp = np.column_stack([pairs.source, pairs.target])
+        pm = filter_prepared(a, b, kp, self.config["partial"])
+        lookup = {(int(s), int(t)): k for k, (s, t) in enumerate(kp)}
+        level = np.full(len(pm.pairs), -1, dtype=np.int64)
+        cost = np.empty(len(pm.pairs))
+        for n, (s, t) in enumerate(pm.pairs):
+            k = lookup.get((int(s), int(t)))
+            if k is not None:
+                level[n], cost[n] = pairs.level[k], pairs.cost[k]
+            else:
+                cost[n] = float(cdist(a.point_descriptors.values[s:s + 1], b.point_descriptors.values[t:t + 1])[0, 0])
+        out = Correspondences(pm.pairs[:, 0], pm.pairs[:, 1], level, cost)
+        return out, pm.unmatched, pm.reasons

@@ -179,6 +179,10 @@ class MatchResult:
         The resolved configuration (every stage, every parameter).
     plugin_versions : Mapping[str, str]
         ``"kind:name" -> "distribution version"`` of every plugin that took part.
+    unmatched : (u,) int64
+        Source keypoints (vertex ids of the original source mesh) left without a pair.
+    unmatched_reasons : tuple of str
+        Why, one per entry of ``unmatched`` (:data:`hiercorr.partial.UNMATCHED_REASONS`).
     """
 
     correspondences: Correspondences
@@ -187,10 +191,19 @@ class MatchResult:
     warnings: tuple[str, ...] = ()
     config: Mapping[str, Any] = field(default_factory=dict)
     plugin_versions: Mapping[str, str] = field(default_factory=dict)
+    unmatched: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    unmatched_reasons: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         kp = np.asarray(self.keypoint_pairs, dtype=np.int64).reshape(-1, 2)
         set_frozen(self, "keypoint_pairs", readonly(kp))
+        set_frozen(self, "unmatched", readonly(np.asarray(self.unmatched, dtype=np.int64).reshape(-1)))
+        set_frozen(self, "unmatched_reasons", tuple(self.unmatched_reasons))
+        if len(self.unmatched_reasons) != self.unmatched.size:
+            raise HiercorrError(
+                f"unmatched_reasons must give one reason per unmatched keypoint ({self.unmatched.size}), "
+                f"got {len(self.unmatched_reasons)}"
+            )
         set_frozen(self, "timings", dict(self.timings))
         set_frozen(self, "warnings", tuple(self.warnings))
         set_frozen(self, "plugin_versions", dict(self.plugin_versions))

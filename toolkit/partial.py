@@ -1,0 +1,419 @@
+"""Partial matching: keep the mutually consistent matches, leave the rest unmatched.
+
+The IQPs of Eq. 10 and 13 match every row (Eq. 12), so keypoints that have no counterpart (a
+part cut away, a region glued onto another, a keypoint the other shape's detector missed) are
+forced onto something. These pure functions run on any matcher's keypoint pairs:
+
+1. :func:`border_distances`: how far each keypoint lies from a hole or boundary, so that
+   keypoints on borders (scans have holes) are trusted less (:func:`border_trust`).
+2. :func:`consistent_core`: the matches that agree with each other on distances. A game over
+   the matches as strategies (replicator dynamics, Rodola et al. 2012) converges to the
+   largest mutually consistent cluster; the relative scale ``dist_b / dist_a`` is then
+   estimated from that cluster and the game played again at that scale, so a shape missing
+   a third of its area (and so, at unit area, inflated by 1/sqrt(0.7)) is not penalised.
+3. :func:`grow_from_core`: every other source keypoint is tried against every free target
+   keypoint by its distances to the core matches (anchors); it is matched where those agree
+   within ``tolerance``, and otherwise left unmatched with its reason.
+
+:func:`filter_matches` runs the three and returns a :class:`PartialMatch`. The pipeline
+applies it after the matcher when ``[partial] enabled = true``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse.csgraph as csgraph
+from numpy.typing import NDArray
+
+from ._arrays import readonly, set_frozen
+from .errors import HiercorrError
+from .mesh import Mesh
+
+__all__ = [
+    "UNMATCHED_REASONS",
+    "PartialMatch",
+    "border_distances",
+    "border_trust",
+    "consistency_payoff",
+    "consistent_core",
+    "relative_scale",
+    "grow_from_core",
+    "filter_matches",
+]
+
+log = logging.getLogger(__name__)
+
+UNMATCHED_REASONS: tuple[str, ...] = ("inconsistent", "no_consistent_target", "near_border", "not_assigned")
+"""Why a source keypoint is left unmatched: its match disagreed with the consistent core and
+no other target agreed with it; no target agreed with it (it was not matched by the matcher
+either... see :func:`filter_matches`); it lies on a hole or boundary border and nothing
+consistent was found for it; the matcher gave it no target (more source keypoints than
+target keypoints)."""
+
+
+@dataclass(frozen=True, eq=False)
+class PartialMatch:
+    """Consistent keypoint pairs and the source keypoints left unmatched.
+
+    Attributes
+    ----------
+    pairs : (p, 2) int64
+        (source keypoint, target keypoint), one-to-one.
+    from_core : (p,) bool
+        True where the pair was a matcher pair kept by the consistency game, False where it
+        was found again from the core's anchors.
+    unmatched : (u,) int64
+        Source keypoint indices with no pair.
+    reasons : tuple of str
+        One of :data:`UNMATCHED_REASONS` per unmatched keypoint.
+    scale : float
+        Estimated ratio of target to source distances (1 for shapes of one extent).
+    """
+
+    pairs: NDArray[np.int64]
+    from_core: NDArray[np.bool_]
+    unmatched: NDArray[np.int64]
+    reasons: tuple[str, ...]
+    scale: float
+
+    def __post_init__(self) -> None:
+        set_frozen(self, "pairs", readonly(np.asarray(self.pairs, dtype=np.int64).reshape(-1, 2)))
+        set_frozen(self, "from_core", readonly(self.from_core, np.bool_))
+        set_frozen(self, "unmatched", readonly(self.unmatched, np.int64))
+        set_frozen(self, "reasons", tuple(self.reasons))
+        if self.from_core.shape != (self.pairs.shape[0],) or len(self.reasons) != self.unmatched.size:
+            raise HiercorrError("PartialMatch: from_core must have one entry per pair and reasons one per unmatched")
+
+
+def border_distances(mesh: Mesh, vertices: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Edge-path distance from each of ``vertices`` to the nearest boundary vertex.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    vertices : (k,) int64
+
+    Returns
+    -------
+    (k,) float64
+        ``+inf`` on a closed mesh (no boundary).
+    """
+    f = mesh.faces
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, count = np.unique(edges, axis=0, return_counts=True)
+    border = np.unique(uniq[count == 1])
+    if border.size == 0:
+        return np.full(len(vertices), np.inf)
+    d = csgraph.dijkstra(mesh.adjacency, directed=False, indices=border, min_only=True)
+    return np.asarray(d, dtype=np.float64)[np.asarray(vertices, dtype=np.int64)]
+
+
+def border_trust(distance: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
+    """Trust in a keypoint given its distance to a border: ``1 - exp(-(d / radius)^2)``.
+
+    Parameters
+    ----------
+    distance : (k,) float64
+        From :func:`border_distances` (unit-area units).
+    radius : float
+        Distance at which the trust reaches 0.63; 0 trusts every keypoint fully.
+
+    Returns
+    -------
+    (k,) float64 in [0, 1]
+    """
+    d = np.asarray(distance, dtype=np.float64)
+    if radius <= 0:
+        return np.ones_like(d)
+    with np.errstate(over="ignore"):
+        return 1.0 - np.exp(-np.square(np.minimum(d, 1e6) / radius))
+
+
+def consistency_payoff(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b: NDArray[np.float64],
+                       *, scale: float, sharpness: float, trust: NDArray[np.float64] | None = None
+                       ) -> NDArray[np.float64]:
+    """Payoff between matches: ``exp(-sharpness |scale dist_a - dist_b| / median(dist_b))``.
+
+    Parameters
+    ----------
+    pairs : (p, 2) int64
+    dist_a : (ka, ka) float64
+    dist_b : (kb, kb) float64
+    scale : float
+        Ratio of target to source distances.
+    sharpness : float
+    trust : (ka,) float64, optional
+        Per source keypoint; the payoff of two matches is multiplied by both trusts.
+
+    Returns
+    -------
+    (p, p) float64
+        Symmetric, nonnegative; zero on the diagonal and between matches sharing a keypoint.
+    """
+    i, j = pairs[:, 0], pairs[:, 1]
+    da = scale * dist_a[np.ix_(i, i)]
+    db = dist_b[np.ix_(j, j)]
+    med = float(np.median(dist_b[np.triu_indices(dist_b.shape[0], 1)])) if dist_b.shape[0] > 1 else 1.0
+    pay = np.exp(-sharpness * np.abs(da - db) / max(med, 1e-12))
+    clash = (i[:, None] == i[None, :]) | (j[:, None] == j[None, :])
+    pay[clash] = 0.0
+    if trust is not None:
+        t = trust[i]
+        pay *= np.sqrt(t[:, None] * t[None, :])
+    return pay
+
+
+def _replicator(payoff: NDArray[np.float64], max_iter: int = 3000, tol: float = 1e-12) -> NDArray[np.float64]:
+    k = payoff.shape[0]
+    x = np.full(k, 1.0 / k)
+    for _ in range(max_iter):
+        ax = payoff @ x
+        mean = float(x @ ax)
+        if mean <= 0.0:
+            break
+        new = x * ax / mean
+        done = float(np.abs(new - x).sum()) < tol
+        x = new
+        if done:
+            break
+    return x
+
+
+def relative_scale(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b: NDArray[np.float64]) -> float:
+    """Median ratio ``dist_b / dist_a`` over pairs of matches (1 if fewer than 2 matches)."""
+    if len(pairs) < 2:
+        return 1.0
+    i, j = pairs[:, 0], pairs[:, 1]
+    iu = np.triu_indices(len(pairs), 1)
+    da = dist_a[np.ix_(i, i)][iu]
+    db = dist_b[np.ix_(j, j)][iu]
+    ok = da > 1e-9
+    return float(np.median(db[ok] / da[ok])) if ok.any() else 1.0
+
+
+def consistent_core(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b: NDArray[np.float64], *,
+                    sharpness: float, trust: NDArray[np.float64] | None = None, rounds: int = 2,
+                    support: float = 1e-3) -> tuple[NDArray[np.bool_], float]:
+    """The matches that agree with each other, and the relative scale they show.
+
+    Parameters
+    ----------
+    pairs : (p, 2) int64
+        Candidate matches (source keypoint, target keypoint).
+    dist_a, dist_b : (ka, ka), (kb, kb) float64
+        Keypoint distances of each shape.
+    sharpness : float
+        See :func:`consistency_payoff`.
+    trust : (ka,) float64, optional
+    rounds : int
+        Games played; each after the first uses the scale estimated from the last core.
+    support : float
+        A match is in the core when its share exceeds ``support`` times the largest share.
+
+    Returns
+    -------
+    keep : (p,) bool
+    scale : float
+    """
+    p = len(pairs)
+    if p < 3:
+        return np.ones(p, dtype=bool), 1.0
+    scale = 1.0
+    keep = np.ones(p, dtype=bool)
+    for _ in range(max(1, rounds)):
+        x = _replicator(consistency_payoff(pairs, dist_a, dist_b, scale=scale, sharpness=sharpness, trust=trust))
+        keep = x > support * float(x.max())
+        if keep.sum() >= 3:
+            scale = relative_scale(pairs[keep], dist_a, dist_b)
+    return keep, scale
+
+
+def grow_from_core(core: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b: NDArray[np.float64], *,
+                   scale: float, tolerance: float, candidates: NDArray[np.bool_] | None = None
+                   ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Match further source keypoints by their distances to the core's anchors.
+
+    For source keypoint ``i`` and target keypoint ``j`` (both outside the core), the
+    disagreement is the median over anchors ``(a, b)`` of
+    ``|scale dist_a[i, a] - dist_b[j, b]| / median(dist_b)``; pairs are taken greedily, the
+    smallest disagreement first, one-to-one, while it is below ``tolerance``.
+
+    Parameters
+    ----------
+    core : (c, 2) int64
+        Anchor matches.
+    dist_a, dist_b : (ka, ka), (kb, kb) float64
+    scale : float
+    tolerance : float
+        Largest accepted disagreement (a fraction of the median target distance).
+    candidates : (ka, kb) bool, optional
+        Pairs allowed (e.g. the descriptor's nearest targets); all when None.
+
+    Returns
+    -------
+    pairs : (q, 2) int64
+        New matches (none reuses a core keypoint).
+    disagreement : (ka,) float64
+        The best disagreement each source keypoint had (+inf for core keypoints).
+    """
+    ka, kb = dist_a.shape[0], dist_b.shape[0]
+    best = np.full(ka, np.inf)
+    if len(core) < 3:
+        return np.zeros((0, 2), dtype=np.int64), best
+    med = float(np.median(dist_b[np.triu_indices(kb, 1)]))
+    free_a = np.setdiff1d(np.arange(ka), core[:, 0])
+    free_b = np.setdiff1d(np.arange(kb), core[:, 1])
+    if free_a.size == 0 or free_b.size == 0:
+        return np.zeros((0, 2), dtype=np.int64), best
+    ra = scale * dist_a[np.ix_(free_a, core[:, 0])]      # (fa, c)
+    rb = dist_b[np.ix_(free_b, core[:, 1])]              # (fb, c)
+    dis = np.median(np.abs(ra[:, None, :] - rb[None, :, :]), axis=2) / max(med, 1e-12)  # (fa, fb)
+    if candidates is not None:
+        dis = np.where(candidates[np.ix_(free_a, free_b)], dis, np.inf)
+    best[free_a] = dis.min(axis=1)
+    out: list[tuple[int, int]] = []
+    order = np.argsort(dis, axis=None, kind="stable")
+    used_a = np.zeros(free_a.size, dtype=bool)
+    used_b = np.zeros(free_b.size, dtype=bool)
+    for flat in order:
+        r, c = divmod(int(flat), free_b.size)
+        if dis[r, c] > tolerance:
+            break
+        if used_a[r] or used_b[c]:
+            continue
+        used_a[r] = used_b[c] = True
+        out.append((int(free_a[r]), int(free_b[c])))
+    return np.array(out, dtype=np.int64).reshape(-1, 2), best
+
+
+def _one_to_one(pairs: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The pairs with no source or target keypoint repeated (first occurrence kept)."""
+    _, first_a = np.unique(pairs[:, 0], return_index=True)
+    p = pairs[np.sort(first_a)]
+    _, first_b = np.unique(p[:, 1], return_index=True)
+    return p[np.sort(first_b)]
+
+
+def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b: NDArray[np.float64], *,
+                   sharpness: float, tolerance: float, grow: bool = True,
+                   trust: NDArray[np.float64] | None = None, min_trust: float = 0.5,
+                   candidates: NDArray[np.bool_] | None = None,
+                   extra: NDArray[np.int64] | None = None) -> PartialMatch:
+    """Keep the consistent matches, find more from them, report the rest as unmatched.
+
+    Parameters
+    ----------
+    pairs : (p, 2) int64
+        The matcher's pairs (source keypoint, target keypoint).
+    dist_a, dist_b : (ka, ka), (kb, kb) float64
+        Keypoint distances (the prepared shapes' ``geodesics``).
+    sharpness : float
+        Consistency sharpness of the core game.
+    tolerance : float
+        Largest disagreement accepted when growing (see :func:`grow_from_core`).
+    grow : bool
+        Try the keypoints outside the core against the anchors.
+    trust : (ka,) float64, optional
+        Per source keypoint (:func:`border_trust`); keypoints below ``min_trust`` are not
+        grown, and reported as ``"near_border"`` when left unmatched.
+    min_trust : float
+    candidates : (ka, kb) bool, optional
+        Pairs growing may use.
+    extra : (e, 2) int64, optional
+        Further candidate matches the core game may choose from besides ``pairs`` (e.g. each
+        source keypoint's nearest targets by descriptor), so that a core exists even when
+        the matcher's answer is mostly wrong.
+
+    Returns
+    -------
+    PartialMatch
+    """
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    ka = dist_a.shape[0]
+    pool = pairs if extra is None else np.unique(np.concatenate([pairs, np.asarray(extra, np.int64).reshape(-1, 2)]), axis=0)
+    keep, scale = consistent_core(pool, dist_a, dist_b, sharpness=sharpness, trust=trust)
+    core = _one_to_one(pool[keep])
+    added = np.zeros((0, 2), dtype=np.int64)
+    if grow and len(core) >= 3:
+        allowed = candidates
+        if trust is not None:
+            low = trust < min_trust
+            allowed = np.ones((ka, dist_b.shape[0]), dtype=bool) if allowed is None else allowed.copy()
+            allowed[low] = False
+        added, _ = grow_from_core(core, dist_a, dist_b, scale=scale, tolerance=tolerance, candidates=allowed)
+    out = np.concatenate([core, added])
+    matched = np.zeros(ka, dtype=bool)
+    matched[out[:, 0]] = True
+    had = np.zeros(ka, dtype=bool)
+    had[pairs[:, 0]] = True
+    unmatched = np.flatnonzero(~matched)
+    reasons = []
+    for i in unmatched:
+        if trust is not None and trust[i] < min_trust:
+            reasons.append("near_border")
+        elif had[i]:
+            reasons.append("inconsistent")
+        elif grow:
+            reasons.append("no_consistent_target")
+        else:
+            reasons.append("not_assigned")
+    log.info("partial matching: %d of %d matches consistent (scale %.3f), %d found from them, %d unmatched",
+             len(core), len(pairs), scale, len(added), unmatched.size)
+    return PartialMatch(pairs=out, from_core=np.r_[np.ones(len(core), bool), np.zeros(len(added), bool)],
+                        unmatched=unmatched, reasons=tuple(reasons), scale=scale)
+
+
+PARTIAL_DEFAULTS: dict[str, object] = {
+    "enabled": False, "sharpness": 2.0, "tolerance": 0.03, "grow": True,
+    "descriptor_candidates": 5, "border_radius": 0.05, "min_trust": 0.5,
+}
+"""The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
+``sharpness`` of the consistency game per median keypoint distance; ``tolerance``, the largest
+median disagreement with the anchors (a fraction of the median keypoint distance) when growing;
+``descriptor_candidates``, each source keypoint's nearest targets by point descriptor that the
+core game may choose from besides the matcher's pairs (0: the matcher's pairs only);
+``border_radius``, the distance to a hole or boundary (unit-area units) at which a keypoint's
+trust reaches 0.63; ``min_trust``, below which a keypoint is not matched by growing."""
+
+
+def filter_prepared(source: object, target: object, pairs: NDArray[np.int64],
+                    settings: dict[str, object]) -> PartialMatch:
+    """:func:`filter_matches` on two prepared shapes with the ``[partial]`` settings.
+
+    Parameters
+    ----------
+    source, target : PreparedShape
+    pairs : (p, 2) int64
+        The matcher's pairs as keypoint indices.
+    settings : dict
+        A resolved ``[partial]`` section (:data:`PARTIAL_DEFAULTS`).
+
+    Returns
+    -------
+    PartialMatch
+    """
+    from scipy.spatial.distance import cdist
+
+    a, b = source, target
+    ka, kb = len(a.keypoints), len(b.keypoints)  # type: ignore[attr-defined]
+    n_cand = min(int(settings["descriptor_candidates"]), kb)  # type: ignore[call-overload]
+    extra = None
+    if n_cand > 0:
+        cost = cdist(a.point_descriptors.values, b.point_descriptors.values)  # type: ignore[attr-defined]
+        near = np.argsort(cost, axis=1, kind="stable")[:, :n_cand]
+        extra = np.column_stack([np.repeat(np.arange(ka), n_cand), near.ravel()])
+    trust = None
+    radius = float(settings["border_radius"])  # type: ignore[arg-type]
+    if radius > 0:
+        d = border_distances(a.mesh, a.keypoints.indices)  # type: ignore[attr-defined]
+        if np.isfinite(d).any():
+            trust = border_trust(d, radius)
+    return filter_matches(pairs, a.geodesics, b.geodesics,  # type: ignore[attr-defined]
+                          sharpness=float(settings["sharpness"]),  # type: ignore[arg-type]
+                          tolerance=float(settings["tolerance"]),  # type: ignore[arg-type]
+                          grow=bool(settings["grow"]), trust=trust,
+                          min_trust=float(settings["min_trust"]),  # type: ignore[arg-type]
+                          extra=extra)
