@@ -9,7 +9,15 @@ import pytest
 
 from conftest import DATA, icosphere
 from hiercorr import ConfigError, InvalidMeshError, Mesh
-from hiercorr.perturb import GENERATED_TRANSFORMATIONS, LEVELS, TRANSFORMATIONS, Perturbed, perturb
+from hiercorr.perturb import (
+    ALL_GENERATED,
+    GENERATED_TRANSFORMATIONS,
+    LEVELS,
+    PARTIAL_TRANSFORMATIONS,
+    TRANSFORMATIONS,
+    Perturbed,
+    perturb,
+)
 from hiercorr.perturb_ops import bridge_faces, degenerate_faces, graph_distances, local_scale_weights
 
 WOLF = DATA / "meshes" / "tosca" / "wolf0.off"
@@ -38,7 +46,7 @@ def _h(mesh: Mesh) -> float:
 def test_names() -> None:
     assert TRANSFORMATIONS[0] == "isometry" and len(TRANSFORMATIONS) == 9
     assert set(GENERATED_TRANSFORMATIONS) == set(TRANSFORMATIONS) - {"isometry"}
-    assert set(LEVELS) == set(GENERATED_TRANSFORMATIONS)
+    assert set(LEVELS) == set(ALL_GENERATED) == set(GENERATED_TRANSFORMATIONS) | set(PARTIAL_TRANSFORMATIONS)
     assert all(len(v) == 5 for lv in LEVELS.values() for v in lv.values())
 
 
@@ -261,3 +269,46 @@ def test_bridge_faces_makes_a_handle_on_a_sphere() -> None:
     assert np.unique(he, axis=0).shape[0] == he.shape[0]
     with pytest.raises(InvalidMeshError, match="once"):
         bridge_faces(m.vertices, m.faces, np.array([[a, b], [b, 5]]))
+
+
+# -- partial shapes (issue 15) -----------------------------------------------------------------
+@pytest.mark.parametrize("which", ["sphere", "wolf"])
+@pytest.mark.parametrize("t", PARTIAL_TRANSFORMATIONS)
+@pytest.mark.parametrize("k", [1, 3, 5])
+def test_partial_removes_the_share_of_area_with_exact_ground_truth(which: str, t: str, k: int) -> None:
+    null = _mesh(which)
+    p = _perturbed(which, t, k)
+    m = p.mesh
+    share = LEVELS[t]["share"][k - 1]
+    removed = 1.0 - m.area / null.area
+    assert m.n_components == 1 and not degenerate_faces(m.vertices, m.faces).any()
+    assert p.exact and p.ground_truth.min() >= 0
+    np.testing.assert_array_equal(m.vertices, null.vertices[p.ground_truth])  # exact identity
+    # the cut removes at least the share; the largest component may drop a little more
+    # (on the wolf a ball at 40% can cut a leg off), never less than ~share
+    assert removed >= share - 0.03, (removed, share)
+    assert removed <= share + (0.2 if which == "wolf" else 0.05), (removed, share)
+
+
+@pytest.mark.parametrize("t", ["partial", "partial_ball"])
+def test_partial_levels_are_nested(t: str) -> None:
+    kept = [set(_perturbed("sphere", t, k).ground_truth.tolist()) for k in (1, 2, 3, 4, 5)]
+    assert all(b <= a for a, b in zip(kept, kept[1:]))
+
+
+def test_partial_view_keeps_what_the_camera_sees() -> None:
+    from hiercorr.perturb_ops import visible_vertices
+
+    s = _mesh("sphere")
+    d = np.array([0.0, 0.0, 1.0])
+    vis = visible_vertices(s, d, tolerance=0.5 * _h(s))
+    z = s.vertices[:, 2] / np.linalg.norm(s.vertices, axis=1)
+    assert vis[z > 0.2].all() and not vis[z < -0.2].any()
+
+
+def test_partial_is_deterministic_and_seeded() -> None:
+    a = perturb(_mesh("sphere"), "partial", 2, seed=3)
+    b = perturb(_mesh("sphere"), "partial", 2, seed=3)
+    c = perturb(_mesh("sphere"), "partial", 2, seed=4)
+    np.testing.assert_array_equal(a.ground_truth, b.ground_truth)
+    assert not np.array_equal(a.ground_truth, c.ground_truth)
