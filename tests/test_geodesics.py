@@ -143,4 +143,101 @@ def test_heat_bad_params(params):
 def test_registered_through_hook():
     names = []
     geodesics.hiercorr_register_geodesic_solvers(register=lambda cls: names.append(cls.name))
-    assert names == ["fast_marching", "heat", "dijkstra"]
+    assert names == ["fast_marching", "heat", "dijkstra", "spectral"]
+
+
+# -- spectral distances (issue 15) -------------------------------------------------------------
+def _small_sphere() -> Mesh:
+    return icosphere(2)  # 162 vertices: the pipeline's dense eigensolver gives every eigenpair
+
+
+def _full_spectrum(mesh: Mesh):
+    """Every eigenpair of L phi = lambda M phi (dense), M-orthonormal."""
+    import scipy.linalg
+
+    from hiercorr.results import Spectrum
+    from hiercorr.spectral import cotangent_laplacian, mass_matrix
+
+    mass = mass_matrix(mesh.vertices, mesh.faces)
+    lam, phi = scipy.linalg.eigh(cotangent_laplacian(mesh.vertices, mesh.faces).toarray(), np.diag(mass))
+    return Spectrum(np.maximum(lam, 0.0), phi, mass)
+
+
+@pytest.mark.parametrize("kind,power", [("biharmonic", 2), ("commute_time", 1)])
+def test_spectral_distances_equal_the_green_function_formula(kind, power):
+    """With every eigenpair, d(x, y)^2 = G_xx + G_yy - 2 G_xy, G = M^-1/2 (A^+)^p M^-1/2,
+    A = M^-1/2 L M^-1/2 (p = 2 biharmonic, 1 commute time)."""
+    from hiercorr.spectral import cotangent_laplacian, mass_matrix
+    from hiercorr.spectral_distances import spectral_distances
+
+    m = _small_sphere()
+    spec = _full_spectrum(m)
+    L = cotangent_laplacian(m.vertices, m.faces).toarray()
+    s = 1.0 / np.sqrt(mass_matrix(m.vertices, m.faces))
+    A_pinv = np.linalg.pinv(s[:, None] * L * s[None, :], hermitian=True)
+    G = s[:, None] * np.linalg.matrix_power(A_pinv, power) * s[None, :]
+    src = np.array([0, 7, 50])
+    want = np.sqrt(np.maximum(np.diag(G)[src, None] + np.diag(G)[None, :] - 2 * G[src], 0))
+    got = spectral_distances(spec.eigenvalues, spec.eigenvectors, src, kind=kind)
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-8)
+
+
+def test_spectral_plugin_uses_the_given_spectrum_or_computes_it():
+    from hiercorr.plugins.geodesics import SPECTRAL_SCALES, SpectralDistances
+    from hiercorr.spectral import eigenpairs
+
+    m = _small_sphere()
+    src = np.array([0, 3])
+    spec = eigenpairs(m.vertices, m.faces, 40)
+    plug = SpectralDistances(n_eigenpairs=40)
+    a = plug.distances(m, src, spectrum=spec)
+    b = plug.distances(m, src)
+    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-9)
+    assert a.shape == (2, m.n_vertices) and (a >= 0).all() and a[0, 0] == 0.0 and a[1, 3] == 0.0
+    assert SpectralDistances.uses_spectrum and set(SPECTRAL_SCALES) == {"biharmonic", "commute_time"}
+    # monotone in the geodesic distance on the sphere for nearby points, like a geodesic
+    gc = np.arccos(np.clip(m.vertices @ m.vertices[0], -1, 1))
+    near = np.argsort(gc)[1:30]
+    assert np.corrcoef(gc[near], a[0, near])[0, 1] > 0.9
+    d = SpectralDistances(kind="diffusion", t=0.5).distances(m, src, spectrum=spec)
+    assert np.isfinite(d).all() and d[0, 0] == 0.0
+
+
+def test_spectral_plugin_bad_input():
+    from hiercorr.plugins.geodesics import SpectralDistances
+    from hiercorr.spectral_distances import SpectralDistanceError, spectral_distances
+
+    with pytest.raises(ConfigError):
+        SpectralDistances(kind="geodesic")
+    with pytest.raises(ConfigError):
+        SpectralDistances(t=0.0)
+    with pytest.raises(ConfigError):
+        SpectralDistances(n_eigenpairs=1)
+    m = _small_sphere()
+    two = Mesh(np.vstack([m.vertices, m.vertices + 5]), np.vstack([m.faces, m.faces + m.n_vertices]))
+    with pytest.raises(InvalidMeshError, match="connected"):
+        SpectralDistances().distances(two, np.array([0]))
+    with pytest.raises(SpectralDistanceError):
+        spectral_distances(np.array([0.0, 1.0]), np.ones((3, 2)), np.array([5]))
+    with pytest.raises(SpectralDistanceError):
+        spectral_distances(np.array([0.0, 0.0]), np.ones((3, 2)), np.array([0]))
+    with pytest.raises(SpectralDistanceError):
+        spectral_distances(np.array([0.0, 1.0]), np.ones((3, 2)), np.array([0]), kind="diffusion", t=-1)
+
+
+def test_pipeline_hands_the_prepared_spectrum_to_spectral_solvers(monkeypatch):
+    from hiercorr import Pipeline
+    from hiercorr.demo import demo_pair
+    from hiercorr.plugins.geodesics import SpectralDistances
+
+    seen = []
+    original = SpectralDistances.distances
+
+    def spy(self, mesh, sources, spectrum=None):
+        seen.append(spectrum)
+        return original(self, mesh, sources, spectrum=spectrum)
+
+    monkeypatch.setattr(SpectralDistances, "distances", spy)
+    shape = Pipeline({"geodesics": "spectral", "keypoints": {"n_points": 30}}).prepare(demo_pair(resolution=2000).target)
+    assert len(seen) == 1 and seen[0] is shape.spectrum
+    assert shape.geodesics.shape[0] == len(shape.keypoints)
