@@ -135,3 +135,15 @@ def test_pipeline_reports_unmatched_keypoints() -> None:
         assert not set(res.unmatched.tolist()) & set(res.correspondences.source.tolist())
     assert "partial" in part.timings and len(part) >= 4
     assert len(set(part.correspondences.target.tolist())) == len(part)
+
+
+def test_cli_partial_flag_enables_the_filter() -> None:
+    from hiercorr.bench import METHOD_PRESETS
+    from hiercorr.cli import _pipeline, build_parser
+
+    for flag in ("--partial", "--topology-robust"):
+        args = build_parser().parse_args(["match", "a.off", "b.off", flag])
+        assert _pipeline(args).config["partial"]["enabled"] is True
+    args = build_parser().parse_args(["match", "a.off", "b.off"])
+    assert _pipeline(args).config["partial"]["enabled"] is False
+    assert METHOD_PRESETS["robust"] == {"partial": {"enabled": True}}

@@ -24,10 +24,12 @@ METHOD_PRESETS: dict[str, dict[str, Any]] = {
     "flat": {"matching": {"use": "flat"}},
     "game": {"matching": {"use": "flat"}, "solver": {"use": "game"}},
     "lap": {"matching": {"use": "flat"}, "solver": {"use": "lap"}},
+    "robust": {"partial": {"enabled": True}},  # issue 15: hiercorr.partial.ROBUST_PRESET
 }
 """Methods compared side by side: the paper's method; one flat IQP over all keypoints; the
 game-theoretic comparator (Rodola et al. 2012) over all keypoints; linear assignment on the
-descriptor costs alone (an ablation)."""
+descriptor costs alone (an ablation); ``robust``: the paper's method followed by the consistency
+filter of :mod:`hiercorr.partial` (partial shapes, glued contacts; ``--partial`` in the CLI)."""
 
 
 def merge_config(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:

@@ -42,7 +42,14 @@ def _setup_logging(verbosity: int) -> None:
 def _pipeline(args: argparse.Namespace):
     from .pipeline import Pipeline
 
-    return Pipeline(args.config, cache_dir=getattr(args, "cache", None))
+    config = args.config
+    if getattr(args, "robust", False):  # issue 15: --partial / --topology-robust
+        from .bench import merge_config
+        from .config import load_config
+        from .partial import ROBUST_PRESET
+
+        config = merge_config(load_config(config), ROBUST_PRESET)
+    return Pipeline(config, cache_dir=getattr(args, "cache", None))
 
 
 def _out(text: str) -> None:
@@ -345,6 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
     def config_opt(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--config", metavar="FILE", help="pipeline configuration (TOML)")
         sp.add_argument("--cache", metavar="DIR", help="folder of cached prepared shapes")
+        sp.add_argument("--partial", "--topology-robust", dest="robust", action="store_true",
+                        help="keep only mutually consistent matches, leave the rest unmatched (partial "
+                             "shapes, glued contacts; [partial] enabled = true)")
 
     def executor_opts(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--executor", default="local", metavar="NAME", help="executor plugin (local, dask)")

@@ -42,6 +42,9 @@ __all__ = [
     "relative_scale",
     "grow_from_core",
     "filter_matches",
+    "filter_prepared",
+    "PARTIAL_DEFAULTS",
+    "ROBUST_PRESET",
 ]
 
 log = logging.getLogger(__name__)
@@ -377,6 +380,11 @@ median disagreement with the anchors (a fraction of the median keypoint distance
 core game may choose from besides the matcher's pairs (0: the matcher's pairs only);
 ``border_radius``, the distance to a hole or boundary (unit-area units) at which a keypoint's
 trust reaches 0.63; ``min_trust``, below which a keypoint is not matched by growing."""
+
+
+ROBUST_PRESET: dict[str, dict[str, object]] = {"partial": {"enabled": True}}
+"""What ``hiercorr match --partial`` (alias ``--topology-robust``) and the ``robust`` bench
+method apply over the user's configuration."""
 
 
 def filter_prepared(source: object, target: object, pairs: NDArray[np.int64],
