@@ -145,6 +145,8 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_float(owner, "sharpness", out["sharpness"], low=0.0, closed="neither")
         check_float(owner, "tolerance", out["tolerance"], low=0.0)
         check_int(owner, "descriptor_candidates", out["descriptor_candidates"], low=0)
+        check_int(owner, "grow_candidates", out["grow_candidates"], low=0)
+        check_int(owner, "n_cores", out["n_cores"], low=1)
         check_float(owner, "border_radius", out["border_radius"], low=0.0)
         check_float(owner, "min_trust", out["min_trust"], low=0.0, high=1.0)
     elif section == "plugins":

@@ -304,7 +304,7 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
                    sharpness: float, tolerance: float, grow: bool = True,
                    trust: NDArray[np.float64] | None = None, min_trust: float = 0.5,
                    candidates: NDArray[np.bool_] | None = None,
-                   extra: NDArray[np.int64] | None = None) -> PartialMatch:
+                   extra: NDArray[np.int64] | None = None, n_cores: int = 1) -> PartialMatch:
     """Keep the consistent matches, find more from them, report the rest as unmatched.
 
     Parameters
@@ -329,6 +329,10 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
         Further candidate matches the core game may choose from besides ``pairs`` (e.g. each
         source keypoint's nearest targets by descriptor), so that a core exists even when
         the matcher's answer is mostly wrong.
+    n_cores : int
+        Rival cores tried, each a game on the candidates earlier cores left; the one that
+        (grown) matches the most keypoints is kept (a wrong but self-consistent core, e.g.
+        on a shape with self-similar limbs, explains fewer keypoints than the right one).
 
     Returns
     -------
@@ -337,16 +341,27 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     ka = dist_a.shape[0]
     pool = pairs if extra is None else np.unique(np.concatenate([pairs, np.asarray(extra, np.int64).reshape(-1, 2)]), axis=0)
-    keep, scale = consistent_core(pool, dist_a, dist_b, sharpness=sharpness, trust=trust)
-    core = _one_to_one(pool[keep])
-    added = np.zeros((0, 2), dtype=np.int64)
-    if grow and len(core) >= 3:
-        allowed = candidates
-        if trust is not None:
-            low = trust < min_trust
-            allowed = np.ones((ka, dist_b.shape[0]), dtype=bool) if allowed is None else allowed.copy()
-            allowed[low] = False
-        added, _ = grow_from_core(core, dist_a, dist_b, scale=scale, tolerance=tolerance, candidates=allowed)
+    allowed = candidates
+    if trust is not None:
+        allowed = np.ones((ka, dist_b.shape[0]), dtype=bool) if allowed is None else allowed.copy()
+        allowed[trust < min_trust] = False
+    best: tuple[int, NDArray[np.int64], NDArray[np.int64], float] | None = None
+    free = np.ones(len(pool), dtype=bool)
+    for _ in range(max(1, n_cores)):  # rival cores: the one that explains most keypoints wins
+        if free.sum() < 3:
+            break
+        keep_f, sc = consistent_core(pool[free], dist_a, dist_b, sharpness=sharpness, trust=trust)
+        idx = np.flatnonzero(free)[keep_f]
+        free[idx] = False
+        c = _one_to_one(pool[idx])
+        add = np.zeros((0, 2), dtype=np.int64)
+        if grow and len(c) >= 3:
+            add, _ = grow_from_core(c, dist_a, dist_b, scale=sc, tolerance=tolerance, candidates=allowed)
+        if best is None or len(c) + len(add) > best[0]:
+            best = (len(c) + len(add), c, add, sc)
+    if best is None:  # fewer than 3 candidates: nothing to test them against
+        best = (len(pool), _one_to_one(pool), np.zeros((0, 2), dtype=np.int64), 1.0)
+    _, core, added, scale = best
     out = np.concatenate([core, added])
     matched = np.zeros(ka, dtype=bool)
     matched[out[:, 0]] = True
@@ -371,13 +386,15 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
 
 PARTIAL_DEFAULTS: dict[str, object] = {
     "enabled": False, "sharpness": 2.0, "tolerance": 0.03, "grow": True,
-    "descriptor_candidates": 5, "border_radius": 0.05, "min_trust": 0.5,
+    "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "border_radius": 0.05, "min_trust": 0.5,
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
 ``sharpness`` of the consistency game per median keypoint distance; ``tolerance``, the largest
 median disagreement with the anchors (a fraction of the median keypoint distance) when growing;
 ``descriptor_candidates``, each source keypoint's nearest targets by point descriptor that the
 core game may choose from besides the matcher's pairs (0: the matcher's pairs only);
+``grow_candidates``, the nearest targets by point descriptor that growing may pick from (0: any
+target); ``n_cores``, rival cores tried (:func:`filter_matches`);
 ``border_radius``, the distance to a hole or boundary (unit-area units) at which a keypoint's
 trust reaches 0.63; ``min_trust``, below which a keypoint is not matched by growing."""
 
@@ -413,6 +430,12 @@ def filter_prepared(source: object, target: object, pairs: NDArray[np.int64],
         cost = cdist(a.point_descriptors.values, b.point_descriptors.values)  # type: ignore[attr-defined]
         near = np.argsort(cost, axis=1, kind="stable")[:, :n_cand]
         extra = np.column_stack([np.repeat(np.arange(ka), n_cand), near.ravel()])
+    n_grow = min(int(settings["grow_candidates"]), kb)  # type: ignore[call-overload]
+    candidates = None
+    if 0 < n_grow < kb:
+        cost = cdist(a.point_descriptors.values, b.point_descriptors.values)  # type: ignore[attr-defined]
+        candidates = np.zeros((ka, kb), dtype=bool)
+        np.put_along_axis(candidates, np.argsort(cost, axis=1, kind="stable")[:, :n_grow], True, axis=1)
     trust = None
     radius = float(settings["border_radius"])  # type: ignore[arg-type]
     if radius > 0:
@@ -424,4 +447,5 @@ def filter_prepared(source: object, target: object, pairs: NDArray[np.int64],
                           tolerance=float(settings["tolerance"]),  # type: ignore[arg-type]
                           grow=bool(settings["grow"]), trust=trust,
                           min_trust=float(settings["min_trust"]),  # type: ignore[arg-type]
-                          extra=extra)
+                          extra=extra, candidates=candidates,
+                          n_cores=int(settings["n_cores"]))  # type: ignore[call-overload]
