@@ -283,12 +283,14 @@ class DijkstraGeodesics:
         return dijkstra_distances(mesh, sources)
 
 
-SPECTRAL_SCALES: dict[str, float] = {"biharmonic": 2.1, "commute_time": 0.5}
-"""Factor that brings each spectral distance to geodesic units on a unit-area shape: the median
-ratio of heat-method geodesic to spectral distance (100 eigenpairs) among the keypoints of
-TOPKIDS kid01, kid02, kid06 (biharmonic 2.19, 2.04, 2.11; commute time 0.51, 0.50, 0.46),
-checked on TOSCA wolf0, centaur0 (docs/paper-reading.md, "Issue 15"). Diffusion distances at
-time t are divided by their own median instead (their scale changes with t)."""
+SPECTRAL_SCALES: dict[str, float] = {"biharmonic": 2.0, "commute_time": 0.45}
+"""Factor that brings each spectral distance to about geodesic units on a unit-area shape: the
+median ratio of heat-method geodesic to spectral distance (100 eigenpairs) among the keypoints
+was, biharmonic / commute time, TOPKIDS kid01 2.24 / 0.48, kid02 2.27 / 0.46, kid06 2.07 / 0.44
+(chosen on these), TOSCA wolf0 1.82 / 0.45, centaur0 1.55 / 0.40 (checked): the ratio depends
+on the shape by up to 30%, so radii and weights tuned for geodesics hold only roughly
+(docs/paper-reading.md, "Issue 15"). Diffusion distances at time t are scaled so that their
+median keypoint distance is 0.5 (their scale changes with t)."""
 
 
 @dataclass(frozen=True, kw_only=True)
