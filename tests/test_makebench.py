@@ -150,3 +150,23 @@ def test_wolf_with_symmetry_and_poses(tmp_path: Path) -> None:
         n = read_mesh(pair.source.mesh).n_vertices
         truth, flip = manifest_mod.pair_ground_truth(pair, n, 4344)
         np.testing.assert_array_equal(flip, s[truth])  # derived from the copied symmetry map
+
+
+def test_partial_shapes_only_when_named(ball: Path, tmp_path: Path) -> None:
+    from hiercorr.manifest import load_manifest, pair_ground_truth
+
+    from hiercorr.perturb import GENERATED_TRANSFORMATIONS  # make_benchmark's default set
+
+    assert not any(t.startswith("partial") for t in GENERATED_TRANSFORMATIONS)
+    manifest = make_benchmark(ball, tmp_path / "p", transformations=("partial", "partial_ball", "partial_view"),
+                              strengths=(1, 5))
+    m = load_manifest(manifest)
+    null = read_mesh(manifest.parent / "meshes" / "ball.off")
+    assert len(m) == 6
+    for pair in m.pairs:
+        src = read_mesh(pair.source.mesh)
+        truth, _ = pair_ground_truth(pair, src.n_vertices, null.n_vertices)
+        np.testing.assert_array_equal(src.vertices, null.vertices[truth])   # exact
+        share = {1: 0.1, 5: 0.4}[pair.strength]
+        assert 1 - src.area / null.area >= share - 0.03
+        assert pair.extra["exact"] is True and "removed" in pair.extra["note"]
