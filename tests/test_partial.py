@@ -147,3 +147,19 @@ def test_cli_partial_flag_enables_the_filter() -> None:
     args = build_parser().parse_args(["match", "a.off", "b.off"])
     assert _pipeline(args).config["partial"]["enabled"] is False
     assert METHOD_PRESETS["robust"] == {"partial": {"enabled": True}}
+
+
+def test_cli_json_lists_unmatched_keypoints(tmp_path) -> None:
+    import json
+
+    from hiercorr.cli import main
+    from hiercorr.demo import demo_pair_files
+
+    files = demo_pair_files(tmp_path / "demo", resolution=3000)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[keypoints]\nn_points = 40\n[solver]\nuse = "lap"\n')
+    out = tmp_path / "r.json"
+    assert main(["match", str(files["source"]), str(files["target"]), "--partial", "--config", str(cfg), "-o", str(out), "-q"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["config"]["partial"]["enabled"] is True
+    assert all(set(u) == {"source_vertex", "reason"} for u in doc["unmatched"])

@@ -110,6 +110,8 @@ def write_result(result, path: Path, *, force: bool, report=None) -> Path:
             "hiercorr_version": __version__, "correspondences": rows,
             "timings": result.timings, "warnings": list(result.warnings),
             "config": result.config, "plugin_versions": result.plugin_versions,
+            "unmatched": [{"source_vertex": int(v), "reason": r}
+                          for v, r in zip(result.unmatched, result.unmatched_reasons)],
         }
         if report is not None:
             doc["error"] = report_dict(report)
@@ -180,6 +182,11 @@ def cmd_match(args: argparse.Namespace) -> int:
     t = result.timings
     _out(f"{len(result)} correspondences; matching {t.get('matching', 0):.3f} s "
          f"(prepare {t.get('prepare_source', 0):.2f} s + {t.get('prepare_target', 0):.2f} s)")
+    if result.unmatched.size and result.config.get("partial", {}).get("enabled"):
+        from collections import Counter
+
+        why = ", ".join(f"{n} {r}" for r, n in sorted(Counter(result.unmatched_reasons).items()))
+        _out(f"{result.unmatched.size} source keypoints left unmatched ({why})")
     if report is not None:
         _out(describe_report(report))
     if args.output:
