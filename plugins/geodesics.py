@@ -304,6 +304,7 @@ class SpectralDistances:
     Parameters
     ----------
     kind : {"biharmonic", "commute_time", "diffusion"}
+        Which spectral distance (Lipman et al. 2010; commute time; Coifman and Lafon 2006).
     n_eigenpairs : int
         How many of the prepared eigenpairs to use (0: all of them).
     t : float
