@@ -50,11 +50,11 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 UNMATCHED_REASONS: tuple[str, ...] = ("inconsistent", "no_consistent_target", "near_border", "not_assigned")
-"""Why a source keypoint is left unmatched: its match disagreed with the consistent core and
-no other target agreed with it; no target agreed with it (it was not matched by the matcher
-either... see :func:`filter_matches`); it lies on a hole or boundary border and nothing
-consistent was found for it; the matcher gave it no target (more source keypoints than
-target keypoints)."""
+"""Why a source keypoint is left unmatched: ``inconsistent``, the matcher paired it but the pair
+disagreed with the consistent core and growing found no other target; ``no_consistent_target``,
+the matcher gave it no pair and growing found none; ``near_border``, it lies on a hole or
+boundary border (trust below ``min_trust``) and was not grown; ``not_assigned``, the matcher
+gave it no target and no filter ran (more source than target keypoints)."""
 
 
 @dataclass(frozen=True, eq=False)
