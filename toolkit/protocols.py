@@ -59,7 +59,13 @@ class GeodesicSolver(Protocol):
     name: ClassVar[str]
 
     def distances(self, mesh: "Mesh", sources: NDArray[np.int64]) -> NDArray[np.float64]:
-        """Return (s, n) distances from each of the ``sources`` (s,) to every vertex."""
+        """Return (s, n) distances from each of the ``sources`` (s,) to every vertex.
+
+        A solver class that sets ``uses_spectrum: ClassVar[bool] = True`` is called by the
+        pipeline as ``distances(mesh, sources, spectrum=spectrum)`` with the prepared
+        Laplace-Beltrami :class:`~hiercorr.results.Spectrum` of ``mesh`` (spectral distances
+        without a second eigensolve); it must still work when called without ``spectrum``.
+        """
         ...
 
 

@@ -39,7 +39,14 @@ def _setup_logging(verbosity: int) -> None:
 def _pipeline(args: argparse.Namespace):
     from hiercorr.pipeline import Pipeline
 
-    return Pipeline(args.config, cache_dir=getattr(args, "cache", None))
+    config = args.config
+    if getattr(args, "robust", False):  # issue 15: --partial / --topology-robust
+        from hiercorr.bench.runner import merge_config
+        from hiercorr.config import load_config
+        from hiercorr.partial import ROBUST_PRESET
+
+        config = merge_config(load_config(config), ROBUST_PRESET)
+    return Pipeline(config, cache_dir=getattr(args, "cache", None))
 
 
 _QUIET = False  # -q: status lines are not printed (set by main for the command being run)
@@ -110,6 +117,8 @@ def write_result(result, path: Path, *, force: bool, report=None) -> Path:
             "hiercorr_version": __version__, "correspondences": rows,
             "timings": result.timings, "warnings": list(result.warnings),
             "config": result.config, "plugin_versions": result.plugin_versions,
+            "unmatched": [{"source_vertex": int(v), "reason": r}
+                          for v, r in zip(result.unmatched, result.unmatched_reasons)],
         }
         if report is not None:
             doc["error"] = report_dict(report)
@@ -180,6 +189,11 @@ def cmd_match(args: argparse.Namespace) -> int:
     t = result.timings
     _say(f"{len(result)} correspondences; matching {t.get('matching', 0):.3f} s "
          f"(prepare {t.get('prepare_source', 0):.2f} s + {t.get('prepare_target', 0):.2f} s)")
+    if result.unmatched.size and result.config.get("partial", {}).get("enabled"):
+        from collections import Counter
+
+        why = ", ".join(f"{n} {r}" for r, n in sorted(Counter(result.unmatched_reasons).items()))
+        _out(f"{result.unmatched.size} source keypoints left unmatched ({why})")
     if report is not None:
         _say(describe_report(report))
     if args.output:
@@ -354,6 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
     def config_opt(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--config", metavar="FILE", help="pipeline configuration (TOML)")
         sp.add_argument("--cache", metavar="DIR", help="folder of cached prepared shapes")
+        sp.add_argument("--partial", "--topology-robust", dest="robust", action="store_true",
+                        help="keep only mutually consistent matches, leave the rest unmatched (partial "
+                             "shapes, glued contacts; [partial] enabled = true)")
 
     def executor_opts(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--executor", default="local", metavar="NAME", help="executor plugin (local, dask)")
@@ -419,11 +436,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--config", metavar="FILE")
     executor_opts(sp)
 
-    from hiercorr.bench.perturb import GENERATED_TRANSFORMATIONS
+    from hiercorr.bench.perturb import ALL_GENERATED
 
     sp = add("perturb", cmd_perturb, "apply one SHREC'10-style transformation at strength 1-5")
     sp.add_argument("mesh")
-    sp.add_argument("transformation", choices=GENERATED_TRANSFORMATIONS)
+    sp.add_argument("transformation", choices=ALL_GENERATED)
     sp.add_argument("strength", type=int, choices=range(1, 6), metavar="STRENGTH")
     sp.add_argument("-o", "--output", required=True, metavar="OUT.off")
     sp.add_argument("--ground-truth-out", metavar="MAP.txt", help="default: OUT.gt.txt")
@@ -435,7 +452,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("null", metavar="NULL.off")
     sp.add_argument("--out", required=True, metavar="DIR")
     sp.add_argument("--symmetry", metavar="MAP", help="left/right symmetry map of the null shape")
-    sp.add_argument("--transformations", nargs="+", choices=GENERATED_TRANSFORMATIONS, metavar="T")
+    sp.add_argument("--transformations", nargs="+", choices=ALL_GENERATED, metavar="T")
     sp.add_argument("--strengths", nargs="+", type=int, default=[1, 2, 3, 4, 5], metavar="S")
     sp.add_argument("--pose", action="append", metavar="MESH[:MAP]",
                     help="an isometry pair: another pose and its ground truth (default identity)")
