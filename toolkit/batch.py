@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+import numpy as np
+
 from .errors import HiercorrError
 
 __all__ = ["PairTask", "RESULTS", "read_done", "run_pairs", "pairs_of_folder", "pairs_from_file"]
@@ -111,11 +113,15 @@ def match_task(args: tuple[PairTask, dict[str, Any], str, bool]) -> dict[str, An
         c = result.correspondences
         row.update(status="ok", M=len(result), prepare_source=dict(a.timings), prepare_target=dict(b.timings),
                    matching=result.timings.get("matching"), solver=result.timings.get("solver"),
-                   warnings=list(result.warnings))
+                   refine=result.timings.get("refine"), warnings=list(result.warnings))
         if keep:
             row["correspondences"] = [c.source.tolist(), c.target.tolist()]
         if task.truth is not None:
             row.update(_score(task, a, b, c))
+            if result.dense is not None:
+                row.update(score_dense(task, result.dense))
+                if result.seed is not None:
+                    row["seed_error_normalised"] = _score(task, a, b, result.seed)["error_normalised"]
     except HiercorrError as exc:
         row.update(status="failed", message=f"{type(exc).__name__}: {exc}")
     except Exception as exc:  # a bug in one pair must not stop the batch
@@ -138,6 +144,21 @@ def _score(task: PairTask, a, b, c) -> dict[str, Any]:
         "error": rep.mean_error, "error_normalised": rep.mean_error_normalized, "symmetric": rep.flipped,
         "errors_normalised": [None if e != e else float(e) for e in rep.errors_normalized],
     }
+
+
+def score_dense(task: PairTask, dense: Any) -> dict[str, Any]:
+    """Eq. 14 of a dense map on the seeded sample of :func:`hiercorr.evaluation.dense_sample`."""
+    from .evaluation import evaluate_dense
+    from .manifest import load_manifest, pair_ground_truth
+    from .meshio import read_mesh
+
+    mpath, index = task.truth  # type: ignore[misc]
+    pair = load_manifest(mpath).pairs[index]
+    target = read_mesh(task.target)
+    truth, sym_truth = pair_ground_truth(pair, int(np.asarray(dense).size), target.n_vertices)
+    rep = evaluate_dense(target, dense, truth, symmetric_ground_truth=sym_truth)
+    return {"dense_error": rep.mean_error, "dense_error_normalised": rep.mean_error_normalized,
+            "dense_n_evaluated": rep.n_evaluated, "dense_symmetric": rep.flipped}
 
 
 # -- the engine ------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable, Mapping
 from .config import CORE_DEFAULTS, load_config
 from .errors import ConfigError
 
-__all__ = ["METHOD_PRESETS", "resolve_methods", "plan_tasks", "run_bench"]
+__all__ = ["METHOD_PRESETS", "resolve_methods", "plan_tasks", "run_bench", "run_peers"]
 
 log = logging.getLogger(__name__)
 
@@ -124,9 +124,15 @@ def run_bench(manifests: list[str], out_dir: str | os.PathLike[str], *,
         from .registry import make_registry
 
         executor = make_registry().create("executor", "local", {"workers": max(1, int(jobs))})
-    configs = resolve_methods(methods, config)
+    from .peers import PEER_METHODS
+
+    methods = list(methods)
+    peers = [m for m in methods if m in PEER_METHODS]
+    configs = resolve_methods([m for m in methods if m not in PEER_METHODS], config)
     tasks = plan_tasks(manifests, list(configs))
-    rows = run_pairs(tasks, configs, out_dir, executor, retry_failed=retry_failed, echo=echo)
+    rows = run_pairs(tasks, configs, out_dir, executor, retry_failed=retry_failed, echo=echo) if tasks else []
+    if peers:
+        rows += run_peers(manifests, peers, out_dir, executor, retry_failed=retry_failed, echo=echo)
     out = Path(out_dir)
     for r in rows:  # the report names shapes as the manifest does
         r["source"], r["target"] = r.get("source_name", r["source"]), r.get("target_name", r["target"])
@@ -135,3 +141,30 @@ def run_bench(manifests: list[str], out_dir: str | os.PathLike[str], *,
     echo(f"wrote results.csv, summary.md, tables and curves.png into {out}"
          + (f"; {failed} pair run(s) failed (see results.csv)" if failed else ""))
     return out
+
+
+def run_peers(manifests: list[str], peers: list[str], out_dir: str | os.PathLike[str], executor: Any, *,
+              retry_failed: bool = False, echo: Callable[[str], None] = log.info) -> list[dict[str, Any]]:
+    """Run comparator methods (:mod:`hiercorr.peers`) on every pair; rows resumable as ours.
+
+    A peer whose package is missing is reported once and its rows say ``skipped``.
+    """
+    from .batch import _append, read_done
+    from .peers import peer_task, pyfm_available
+
+    if "pyfm" in peers and not pyfm_available():
+        echo("pyfm skipped: pyFM is not installed (pip install 'hiercorr[peers]')")
+        peers = [p for p in peers if p != "pyfm"]
+    if not peers:
+        return []
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = plan_tasks(manifests, peers)
+    done = read_done(out)
+    todo = [t for t in tasks if t.key not in done or (retry_failed and done[t.key].get("status") != "ok")]
+    echo(f"{len(tasks)} peer runs ({', '.join(peers)}): {len(todo)} to run")
+    for _, row in executor.map_unordered(peer_task, [(t, t.method) for t in todo]):
+        _append(out, row)
+        done[row["key"]] = row
+        echo(f"{row['method']}: {Path(row['source']).stem} -> {Path(row['target']).stem} {row['status']}")
+    return [done[t.key] for t in tasks if t.key in done]

@@ -12,11 +12,12 @@ import numpy as np
 
 from .fileio import atomic_write_bytes, atomic_write_text
 
-__all__ = ["write_reports", "strength_columns", "table_by_method", "table_by_transformation"]
+__all__ = ["write_reports", "strength_columns", "table_by_method", "table_by_transformation", "table_by_manifest"]
 
 COLUMNS = ["method", "manifest", "source", "target", "transformation", "strength", "status", "M",
-           "n_evaluated", "coverage", "error", "error_normalised", "symmetric", "prepare_source_s",
-           "prepare_target_s", "matching_s", "solver_s", "message"]
+           "n_evaluated", "coverage", "error", "error_normalised", "symmetric", "seed_error_normalised",
+           "dense_error", "dense_error_normalised", "dense_n_evaluated", "prepare_source_s",
+           "prepare_target_s", "matching_s", "solver_s", "refine_s", "message"]
 
 THRESHOLDS = np.linspace(0.0, 0.25, 51)
 """Normalised geodesic error thresholds of the cumulative curves (fractions of sqrt(area))."""
@@ -29,6 +30,7 @@ def _flat(row: dict[str, Any]) -> dict[str, Any]:
         out[f"{side}_s"] = sum(t.values()) if isinstance(t, dict) else None
     out["matching_s"] = row.get("matching")
     out["solver_s"] = row.get("solver")
+    out["refine_s"] = row.get("refine")
     return out
 
 
@@ -53,13 +55,31 @@ def _cell(rows, bound, key):
 def table_by_method(rows: Sequence[dict[str, Any]], key: str = "error_normalised") -> tuple[list[str], list[list[Any]]]:
     """Table 1: mean error per method by cumulative strength, with M and matching time."""
     cols = strength_columns(rows)
-    header = ["method", *[c for c, _ in cols], "M", "matching s", "failed"]
+    dense_key = "dense_error_normalised" if key == "error_normalised" else "dense_error"
+    header = ["method", *[c for c, _ in cols], "dense (all)", "M", "matching s", "refine s", "failed"]
     body = []
     for method in sorted({r["method"] for r in rows}):
         mine = [r for r in rows if r["method"] == method]
         ok = [r for r in mine if r.get("status") == "ok"]
-        body.append([method, *[_cell(mine, b, key) for _, b in cols], _mean(r.get("M") for r in ok),
-                     _mean(r.get("matching") for r in ok), len(mine) - len(ok)])
+        body.append([method, *[_cell(mine, b, key) for _, b in cols], _cell(mine, math.inf, dense_key),
+                     _mean(r.get("M") for r in ok), _mean(r.get("matching") for r in ok),
+                     _mean(r.get("refine") for r in ok), len(mine) - len(ok)])
+    return header, body
+
+
+def table_by_manifest(rows: Sequence[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]:
+    """Mean normalised errors per data set and method: sparse pairs, the matcher's seed pairs
+    before refinement, the dense map; and the refinement time."""
+    header = ["manifest", "method", "sparse", "sparse before refine", "dense", "refine s", "ok", "failed"]
+    body = []
+    for man in sorted({r["manifest"] for r in rows}):
+        for method in sorted({r["method"] for r in rows if r["manifest"] == man}):
+            mine = [r for r in rows if r["manifest"] == man and r["method"] == method]
+            ok = [r for r in mine if r.get("status") == "ok"]
+            body.append([man, method, _mean(r.get("error_normalised") for r in ok),
+                         _mean(r.get("seed_error_normalised") for r in ok),
+                         _mean(r.get("dense_error_normalised") for r in ok),
+                         _mean(r.get("refine") for r in ok), len(ok), len(mine) - len(ok)])
     return header, body
 
 
@@ -142,6 +162,10 @@ def write_reports(rows: Sequence[dict[str, Any]], out: Path) -> list[Path]:
         h, b = table_by_method(rows, key)
         doc += [f"\n## Table 1 ({label})\n\n", markdown(h, b)]
         written.append(atomic_write_text(out / f"table1-{label.replace(' ', '-')}.csv", _csv(h, b), force=True))
+    h, b = table_by_manifest(rows)
+    doc += ["\n## Per data set (normalised; dense maps scored on a seeded sample of source vertices)\n\n",
+            markdown(h, b)]
+    written.append(atomic_write_text(out / "table-datasets.csv", _csv(h, b), force=True))
     for method in sorted({r["method"] for r in rows}):
         h, b = table_by_transformation(rows, method)
         doc += [f"\n## Table 2: {method} (normalised)\n\n", markdown(h, b)]

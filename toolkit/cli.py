@@ -87,8 +87,9 @@ def _correspondence_rows(result) -> list[dict[str, Any]]:
     ]
 
 
-def write_result(result, path: Path, *, force: bool, report=None) -> Path:
-    """Write a MatchResult as CSV (one row a pair) or JSON (with timings and config)."""
+def write_result(result, path: Path, *, force: bool, report=None, dense_report=None) -> Path:
+    """Write a MatchResult as CSV (one row a pair) or JSON (with timings, config and the dense
+    map, ``"dense"``: one target vertex per source vertex, when there is one)."""
     from .fileio import atomic_write_text
 
     rows = _correspondence_rows(result)
@@ -106,6 +107,10 @@ def write_result(result, path: Path, *, force: bool, report=None) -> Path:
         }
         if report is not None:
             doc["error"] = report_dict(report)
+        if result.dense is not None:
+            doc["dense"] = result.dense.tolist()
+        if dense_report is not None:
+            doc["dense_error"] = {k: v for k, v in report_dict(dense_report).items() if k != "errors"}
         return atomic_write_text(path, json.dumps(doc, indent=1, default=float), force=force)
     raise _UsageError(f"the output must end in .csv or .json, got {path.name!r}")
 
@@ -147,6 +152,16 @@ def read_result(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return src, tgt
 
 
+def _evaluate_dense(args, result, target):
+    """Eq. 14 of the dense map on the seeded sample of :func:`hiercorr.evaluation.dense_sample`."""
+    from .evaluation import evaluate_dense
+    from .meshio import read_vertex_map
+
+    truth = read_vertex_map(args.ground_truth)
+    sym = read_vertex_map(args.symmetry) if args.symmetry else None
+    return evaluate_dense(target.original, result.dense, truth, target_symmetry=sym)
+
+
 def _evaluate(args, result, target):
     """Eq. 14 of ``result`` against ``--ground-truth`` on the target's original mesh."""
     from .evaluation import evaluate
@@ -161,7 +176,7 @@ def _evaluate(args, result, target):
 def cmd_match(args: argparse.Namespace) -> int:
     from .fileio import check_writable
 
-    outputs = [Path(p) for p in (args.output, args.plot, args.html) if p]
+    outputs = [Path(p) for p in (args.output, args.plot, args.html, args.dense) if p]
     for p in outputs:
         check_writable(p, args.force)
     if args.output and Path(args.output).suffix.lower() not in (".csv", ".json"):
@@ -169,15 +184,31 @@ def cmd_match(args: argparse.Namespace) -> int:
     pipe = _pipeline(args)
     a, b = pipe.prepare(args.source), pipe.prepare(args.target)
     result = pipe.match(a, b)
+    if args.dense and result.dense is None:
+        raise _UsageError(f"--dense needs a dense map, but the refiner {result.config['refine']['use']!r} "
+                          "gives none; use [refine] use = \"fmap\"")
     report = _evaluate(args, result, b) if args.ground_truth else None
+    dense_report = _evaluate_dense(args, result, b) if args.ground_truth and result.dense is not None else None
     t = result.timings
     _out(f"{len(result)} correspondences; matching {t.get('matching', 0):.3f} s "
-         f"(prepare {t.get('prepare_source', 0):.2f} s + {t.get('prepare_target', 0):.2f} s)")
+         f"(prepare {t.get('prepare_source', 0):.2f} s + {t.get('prepare_target', 0):.2f} s)"
+         + (f"; dense map of {result.dense.size} vertices, refine {t.get('refine', 0):.2f} s"
+            if result.dense is not None else ""))
     if report is not None:
         _out(describe_report(report))
+    if dense_report is not None:
+        _out(f"dense map, on {dense_report.n_pairs} sampled source vertices (seed 0): "
+             + describe_report(dense_report).split(": ", 1)[1].split("; M =")[0])
     if args.output:
-        write_result(result, Path(args.output), force=args.force, report=report)
+        write_result(result, Path(args.output), force=args.force, report=report, dense_report=dense_report)
         _out(f"wrote {args.output}")
+    if args.dense:
+        from .meshio import write_vertex_map
+
+        write_vertex_map(result.dense, args.dense, force=args.force,
+                         header=f"hiercorr {__version__} dense map: line i = target vertex of source vertex i\n"
+                                f"source {args.source}\ntarget {args.target}")
+        _out(f"wrote {args.dense}")
     if args.plot or args.html:
         _draw(args, a, b, result, report)
     return 0
@@ -186,6 +217,18 @@ def cmd_match(args: argparse.Namespace) -> int:
 def _draw(args, a, b, result, report) -> None:
     c = result.correspondences
     errors = report.errors if report is not None else None
+    if result.dense is not None and errors is None:  # the dense map as a colour transfer
+        if args.plot:
+            from .plotting import render_dense
+
+            render_dense(a.original, b.original, result.dense, args.plot, force=args.force)
+            _out(f"wrote {args.plot}")
+        if args.html:
+            from .htmlview import dense_html
+
+            dense_html(a.original, b.original, result.dense, args.html, force=args.force)
+            _out(f"wrote {args.html}")
+        return
     if args.plot:
         from .plotting import render_match
 
@@ -370,6 +413,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--symmetry", metavar="MAP", help="left/right symmetry map of the target")
     sp.add_argument("--plot", metavar="PIC.png", help="also draw the correspondences")
     sp.add_argument("--html", metavar="VIEW.html", help="also write an interactive view")
+    sp.add_argument("--dense", metavar="MAP.txt",
+                    help="write the dense map: line i = target vertex of source vertex i (0-based)")
     sp.add_argument("--force", action="store_true", help="overwrite existing outputs")
     config_opt(sp)
 

@@ -47,6 +47,7 @@ PLUGIN_STAGES: dict[str, str] = {
     "clustering": "clusterer",
     "matching": "matcher",
     "solver": "iqp_solver",
+    "refine": "refiner",
 }
 """Stage name -> plugin kind."""
 
@@ -58,12 +59,14 @@ DEFAULT_PLUGINS: dict[str, str] = {
     "clustering": "adaptive_medoid",
     "matching": "hierarchical",
     "solver": "pulp",
+    "refine": "fmap",
 }
 """The paper's choices (NOTES.md): Harris 3D, HKS for regions, WKS for points, adaptive medoid
 clustering, hierarchical matching; the IQP through PuLP. Geodesics by the heat method rather
 than the paper's fast marching: as accurate (0.73% against 0.77% mean error on a 10k-vertex
 sphere) and 3.6x faster (100 sources on 10k vertices, same run), so preparation stays within
-its budget; ``geodesics = "fast_marching"`` restores the paper's choice."""
+its budget; ``geodesics = "fast_marching"`` restores the paper's choice. ``refine``: the dense map (issue 12;
+``refine = "none"`` is the paper's sparse output only)."""
 
 CORE_DEFAULTS: dict[str, dict[str, Any]] = {
     "preprocess": {"target_vertices": 10000, "clean": True, "largest_component": True},

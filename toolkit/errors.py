@@ -19,6 +19,7 @@ __all__ = [
     "SolverError",
     "PreparedShapeError",
     "OutputExistsError",
+    "RefinementError",
     "HiercorrWarning",
 ]
 
@@ -68,6 +69,11 @@ class PreparedShapeError(HiercorrError, ValueError):
 
 class OutputExistsError(HiercorrError, FileExistsError):
     """An output file exists already and overwriting it was not asked for."""
+
+
+class RefinementError(HiercorrError, ValueError):
+    """A refiner cannot build a dense map from what it was given (no seed pairs, spectra too
+    small, a map of the wrong length)."""
 
 
 class HiercorrWarning(UserWarning):

@@ -25,7 +25,8 @@ from ._arrays import readonly, set_frozen
 from .errors import HiercorrError
 from .mesh import Mesh
 
-__all__ = ["EvaluationError", "ErrorReport", "geodesic_errors", "evaluate", "GeodesicMethod"]
+__all__ = ["EvaluationError", "ErrorReport", "geodesic_errors", "evaluate", "evaluate_dense", "dense_sample",
+           "DENSE_SAMPLE", "GeodesicMethod"]
 
 log = logging.getLogger(__name__)
 
@@ -262,3 +263,76 @@ def evaluate(target_mesh: Mesh, source_vertices: ArrayLike, target_vertices: Arr
     log.debug("evaluated %d of %d pairs, mean %.4g (flipped %s)", n_eval, y.size, mean, flipped)
     return ErrorReport(mean_error=mean, mean_error_normalized=mean / sqrt_area, n_pairs=int(y.size),
                        n_evaluated=n_eval, flipped=bool(flipped), errors=errors, sqrt_area=sqrt_area)
+
+
+DENSE_SAMPLE = 500
+"""Source vertices a dense map is scored on by default (a seeded uniform sample, seed
+:data:`DENSE_SEED`): one geodesic solve per sampled vertex, so that scoring a 28k-vertex pair
+takes seconds rather than minutes; 0 scores every source vertex."""
+
+DENSE_SEED = 0
+
+
+def dense_sample(n_source: int, size: int = DENSE_SAMPLE, seed: int = DENSE_SEED) -> NDArray[np.int64]:
+    """The fixed seeded sample of source vertices a dense map is scored on (sorted).
+
+    Parameters
+    ----------
+    n_source : int
+        Vertices of the source mesh.
+    size : int
+        Sample size; 0 or >= ``n_source`` gives every vertex.
+    seed : int
+
+    Returns
+    -------
+    (s,) int64
+    """
+    if size <= 0 or size >= n_source:
+        return np.arange(n_source, dtype=np.int64)
+    rng = np.random.default_rng(seed)
+    return np.sort(rng.choice(n_source, size=size, replace=False)).astype(np.int64)
+
+
+def evaluate_dense(target_mesh: Mesh, dense: ArrayLike, ground_truth: ArrayLike, *,
+                   symmetric_ground_truth: ArrayLike | None = None,
+                   target_symmetry: ArrayLike | None = None, sample: int = DENSE_SAMPLE,
+                   seed: int = DENSE_SEED, method: GeodesicMethod = "heat") -> ErrorReport:
+    """Score a dense map by Eq. 14 (with the symmetric flip) on a seeded sample of source vertices.
+
+    Parameters
+    ----------
+    target_mesh : Mesh
+        The null shape, full resolution.
+    dense : (n_source,) array_like of int
+        The target vertex of every source vertex.
+    ground_truth : (n_source,) array_like of int
+        The true image of each source vertex, -1 where unknown.
+    symmetric_ground_truth, target_symmetry : optional
+        As for :func:`evaluate`.
+    sample : int
+        Source vertices scored (:func:`dense_sample`; 0 = all).
+    seed : int
+        The sample's seed.
+    method : {"heat", "fast_marching"}
+        Geodesic solver (heat by default: one prefactored solve per sampled vertex).
+
+    Returns
+    -------
+    ErrorReport
+        Over the sampled vertices (``n_pairs`` = sample size).
+
+    Raises
+    ------
+    EvaluationError
+        If ``dense`` and ``ground_truth`` differ in length or hold bad indices.
+    """
+    gt = np.asarray(ground_truth)
+    d = _as_indices(dense, "dense", target_mesh.n_vertices)
+    if d.size != gt.size:
+        raise EvaluationError(
+            f"the dense map must have one entry per source vertex ({gt.size} in the ground truth), got {d.size}"
+        )
+    y = dense_sample(d.size, sample, seed)
+    return evaluate(target_mesh, y, d[y], gt, symmetric_ground_truth=symmetric_ground_truth,
+                    target_symmetry=target_symmetry, method=method)

@@ -67,6 +67,11 @@ def hiercorr_register_executors(register: Register) -> None:
     """Register batch executors: ``map_unordered(func, items) -> iterator of (index, result)``."""
 
 
+@hookspec
+def hiercorr_register_refiners(register: Register) -> None:
+    """Register refiners: ``refine(source: PreparedShape, target: PreparedShape, matches: KeypointMatches) -> (n_source_working,) int64 or None``."""
+
+
 HOOK_KINDS: dict[str, str] = {
     "keypoint_detector": "hiercorr_register_keypoint_detectors",
     "descriptor": "hiercorr_register_descriptors",
@@ -75,5 +80,6 @@ HOOK_KINDS: dict[str, str] = {
     "iqp_solver": "hiercorr_register_iqp_solvers",
     "matcher": "hiercorr_register_matchers",
     "executor": "hiercorr_register_executors",
+    "refiner": "hiercorr_register_refiners",
 }
 """Plugin kind -> the hook that registers plugins of that kind."""

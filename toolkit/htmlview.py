@@ -25,7 +25,7 @@ from .fileio import atomic_write_text, check_writable
 from .mesh import Mesh
 from .plotting import check_match_inputs, match_colors, place_pair
 
-__all__ = ["match_html", "match_figure"]
+__all__ = ["match_html", "match_figure", "dense_html"]
 
 log = logging.getLogger(__name__)
 
@@ -158,4 +158,60 @@ def match_html(source: Mesh, target: Mesh, source_vertices: ArrayLike, target_ve
                        default_height="96vh", config={"displaylogo": False})
     out = atomic_write_text(path, html, force=force)
     log.info("wrote HTML view %s (%d pairs, %.1f MB)", out, np.asarray(source_vertices).size, len(html) / 1e6)
+    return out
+
+
+def dense_html(source: Mesh, target: Mesh, dense: ArrayLike, path: str | os.PathLike[str], *,
+               force: bool = False, title: str | None = None) -> Path:
+    """Write a rotatable HTML view of a dense map: colour transferred from target to source.
+
+    Parameters
+    ----------
+    source, target : Mesh
+    dense : (n_source,) array_like of int
+        Target vertex of every source vertex.
+    path : path-like
+    force : bool
+        Overwrite ``path`` if it exists.
+    title : str, optional
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    OutputExistsError
+        If ``path`` exists and ``force`` is False.
+    HiercorrError
+        If ``dense`` does not fit the meshes, or plotly is missing.
+    """
+    from .plotting import dense_colors
+
+    path = Path(path)
+    check_writable(path, force)
+    go = _import_plotly()
+    sc, tc = dense_colors(source, target, dense)
+    s, t = place_pair(source, target, max_faces=10**9)  # per-vertex colours need the exact meshes
+    traces = []
+    for name, shape, rgba in (("source", s, sc), ("target", t, tc)):
+        v, f = shape.vertices, shape.drawn_faces
+        traces.append(go.Mesh3d(x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2], name=name,
+                                vertexcolor=_rgb_strings(rgba), flatshading=False, hoverinfo="skip",
+                                lighting=dict(ambient=0.55, diffuse=0.7, specular=0.05, roughness=0.9)))
+    fig = go.Figure(data=traces)
+    hidden = dict(visible=False, showbackground=False)
+    fig.update_layout(
+        title=dict(text=title) if title else None,
+        scene=dict(xaxis=hidden, yaxis=hidden, zaxis=hidden, aspectmode="data",
+                   camera=dict(eye=dict(x=0.0, y=0.0, z=1.6), up=dict(x=0.0, y=1.0, z=0.0),
+                               projection=dict(type="orthographic"))),
+        margin=dict(l=0, r=0, t=40 if title else 0, b=0), paper_bgcolor="white", showlegend=False,
+    )
+    import plotly.io as pio
+
+    html = pio.to_html(fig, include_plotlyjs=True, full_html=True, default_width="100%",
+                       default_height="96vh", config={"displaylogo": False})
+    out = atomic_write_text(path, html, force=force)
+    log.info("wrote dense HTML view %s (%.1f MB)", out, len(html) / 1e6)
     return out

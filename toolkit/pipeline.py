@@ -322,9 +322,30 @@ class Pipeline:
         for w in warnings:  # the matcher logged its own as they happened
             log.warning("%s", w)
         warnings += list(found.warnings)
+        with _timed(timings, "refine"):
+            dense = self._refine(a, b, found)
+        seed = None
+        if dense is not None:  # the sparse pairs re-read from the dense map
+            seed, corr = corr, Correspondences(src, dense[src], pairs.level, pairs.cost)
         return MatchResult(
             correspondences=corr,
             keypoint_pairs=np.column_stack([pairs.source, pairs.target]),
             timings=timings, warnings=tuple(warnings), config=self.config,
-            plugin_versions=self.plugin_versions,
+            plugin_versions=self.plugin_versions, dense=dense, seed=seed,
         )
+
+    def _refine(self, a: PreparedShape, b: PreparedShape, found: Any) -> "np.ndarray | None":
+        """The refiner's working-mesh map, carried to the original meshes (or None)."""
+        from .errors import RefinementError
+
+        work = self._plugins["refine"].refine(a, b, found)
+        if work is None:
+            return None
+        work = np.asarray(work)
+        n_a, n_b = a.mesh.n_vertices, b.mesh.n_vertices
+        if work.shape != (n_a,) or work.dtype.kind not in "iu" or (work.size and (work.min() < 0 or work.max() >= n_b)):
+            raise RefinementError(
+                f"refiner {self.config['refine']['use']!r} must return ({n_a},) integer target "
+                f"vertices in [0, {n_b - 1}], got {work.dtype} {work.shape}"
+            )
+        return b.to_original[work[a.from_original]]

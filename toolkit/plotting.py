@@ -45,6 +45,8 @@ from .tree import DecompositionTree
 
 __all__ = [
     "render_match",
+    "render_dense",
+    "dense_colors",
     "render_tree",
     "decimate_for_display",
     "view_frame",
@@ -469,6 +471,92 @@ def render_match(source: Mesh, target: Mesh, source_vertices: ArrayLike, target_
         fig.suptitle(title, y=0.985, fontsize=max(8.0, h / 50.0))
     out = _save_png(fig, path, (w, h), force)
     log.info("wrote match picture %s (%d pairs)", out, sv.size)
+    return out
+
+
+def dense_colors(source: Mesh, target: Mesh, dense: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-vertex colours of a dense map: the target coloured by position, the source by its
+    images' colours (a correct map shows the same pattern on both shapes).
+
+    Parameters
+    ----------
+    source, target : Mesh
+    dense : (n_source,) array_like of int
+        Target vertex of every source vertex.
+
+    Returns
+    -------
+    source_rgba : (n_source, 4) float64
+    target_rgba : (n_target, 4) float64
+
+    Raises
+    ------
+    HiercorrError
+        If ``dense`` does not have one target vertex per source vertex.
+    """
+    d = _check_indices("render_dense", "dense", dense, target.n_vertices)
+    if d.size != source.n_vertices:
+        raise HiercorrError(f"render_dense: dense must have one entry per source vertex "
+                            f"({source.n_vertices}), got {d.size}")
+    tc = match_colors(np.asarray(target.vertices) @ view_frame(target.vertices).T)
+    return tc[d], tc
+
+
+def _face_colors(mesh: Mesh, drawn_faces: NDArray[np.int64], drawn_vertices_mesh: Mesh,
+                 vertex_rgba: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(m_drawn, 3) RGB per drawn face: the mean colour of its nearest original face."""
+    face_rgb = vertex_rgba[np.asarray(mesh.faces)][:, :, :3].mean(axis=1)
+    if drawn_faces.shape[0] == mesh.n_faces and drawn_vertices_mesh.n_vertices == mesh.n_vertices:
+        return face_rgb
+    return face_rgb[_nearest_faces(mesh, drawn_vertices_mesh)]
+
+
+def render_dense(source: Mesh, target: Mesh, dense: ArrayLike, path: str | os.PathLike[str], *,
+                 size: tuple[int, int] = (1600, 800), title: str | None = None,
+                 force: bool = False) -> Path:
+    """Draw a dense map as a colour transferred from target (right) to source (left), as a PNG.
+
+    Parameters
+    ----------
+    source, target : Mesh
+    dense : (n_source,) array_like of int
+        Target vertex of every source vertex (``MatchResult.dense``).
+    path : path-like
+    size : (int, int)
+        PNG size in pixels.
+    title : str, optional
+    force : bool
+        Overwrite ``path`` if it exists.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    OutputExistsError
+        If ``path`` exists and ``force`` is False.
+    HiercorrError
+        If ``dense`` does not fit the meshes.
+    """
+    path = Path(path)
+    check_writable(path, force)
+    w, h = _check_size("render_dense", size)
+    sc, tc = dense_colors(source, target, dense)
+    s, t = place_pair(source, target)
+    fig = _new_figure((w, h))
+    top = 0.93 if title else 1.0
+    ax = fig.add_axes((0.0, 0.0, 1.0, top))
+    for mesh, placed, rgba in ((source, s, sc), (target, t, tc)):
+        drawn = Mesh(placed.drawn_vertices, placed.drawn_faces)
+        screen = Mesh(placed.vertices, np.asarray(mesh.faces))
+        _draw_surface(ax, placed.drawn_vertices, placed.drawn_faces,
+                      base=_face_colors(screen, placed.drawn_faces, drawn, rgba))
+    _frame_axes(ax, np.vstack([s.drawn_vertices[:, :2], t.drawn_vertices[:, :2]]))
+    if title:
+        fig.suptitle(title, y=0.985, fontsize=max(8.0, h / 50.0))
+    out = _save_png(fig, path, (w, h), force)
+    log.info("wrote dense-map picture %s", out)
     return out
 
 

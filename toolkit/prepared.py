@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import logging
@@ -98,6 +99,16 @@ class PreparedShape:
     def keypoint_vertices_original(self) -> NDArray[np.int64]:
         """(k,) int64: the keypoints as vertex indices of the original mesh."""
         return self.to_original[self.keypoints.indices]
+
+    @functools.cached_property
+    def from_original(self) -> NDArray[np.int64]:
+        """(n_original,) int64: the nearest working-mesh vertex of each original vertex
+        (Euclidean, in the original's coordinates; computed once per shape, not saved)."""
+        from scipy.spatial import cKDTree
+
+        placed = np.asarray(self.original.vertices)[self.to_original]
+        _, idx = cKDTree(placed).query(np.asarray(self.original.vertices), k=1)
+        return readonly(np.asarray(idx, dtype=np.int64), np.int64)
 
     # -- saving --------------------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -27,6 +27,7 @@ __all__ = [
     "IQPSolver",
     "Matcher",
     "Executor",
+    "Refiner",
 ]
 
 
@@ -120,4 +121,18 @@ class Executor(Protocol):
     def map_unordered(self, func: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         """Apply the module-level function ``func`` to each item; yield ``(index, result)`` as
         each finishes. ``func`` must catch its own errors (batch tasks return failure rows)."""
+        ...
+
+
+@runtime_checkable
+class Refiner(Protocol):
+    """Turns a matcher's sparse keypoint pairs into a dense map of the working meshes."""
+
+    name: ClassVar[str]
+
+    def refine(self, source: "PreparedShape", target: "PreparedShape",
+               matches: "KeypointMatches") -> NDArray[np.int64] | None:
+        """Return ``(n_source_working,) int64``: for every vertex of ``source.mesh`` a vertex of
+        ``target.mesh``; or None for no dense map. Must be deterministic and work from any
+        seed (even a poor one); raise :class:`hiercorr.errors.RefinementError` when it cannot."""
         ...

@@ -45,6 +45,7 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "hiercorr.plugins.solver_game",
     "hiercorr.plugins.matchers",
     "hiercorr.plugins.executors",
+    "hiercorr.plugins.refiners",
 )
 """Modules of :mod:`hiercorr.plugins` registered by every manager (unless blocked)."""
 

@@ -179,6 +179,12 @@ class MatchResult:
         The resolved configuration (every stage, every parameter).
     plugin_versions : Mapping[str, str]
         ``"kind:name" -> "distribution version"`` of every plugin that took part.
+    dense : (n_source_original,) int64 or None
+        The dense map of the refiner: the target vertex (original mesh) of every vertex of the
+        source's original mesh; None when the refiner is ``none``. When it is set,
+        ``correspondences.target`` is re-read from it (each source keypoint's image).
+    seed : Correspondences or None
+        The matcher's pairs before they were re-read from the dense map (None without one).
     """
 
     correspondences: Correspondences
@@ -187,10 +193,17 @@ class MatchResult:
     warnings: tuple[str, ...] = ()
     config: Mapping[str, Any] = field(default_factory=dict)
     plugin_versions: Mapping[str, str] = field(default_factory=dict)
+    dense: NDArray[np.int64] | None = None
+    seed: Correspondences | None = None
 
     def __post_init__(self) -> None:
         kp = np.asarray(self.keypoint_pairs, dtype=np.int64).reshape(-1, 2)
         set_frozen(self, "keypoint_pairs", readonly(kp))
+        if self.dense is not None:
+            d = np.asarray(self.dense)
+            if d.ndim != 1 or (d.size and d.dtype.kind not in "iu") or (d.size and d.min() < 0):
+                raise HiercorrError(f"dense must be a 1-d array of vertex indices >= 0, got {d.dtype} {d.shape}")
+            set_frozen(self, "dense", readonly(d, np.int64))
         set_frozen(self, "timings", dict(self.timings))
         set_frozen(self, "warnings", tuple(self.warnings))
         set_frozen(self, "plugin_versions", dict(self.plugin_versions))
@@ -200,8 +213,9 @@ class MatchResult:
 
     def plot(self, source: Any, target: Any, path: Any, *, errors: Any = None, html: Any = None,
              force: bool = False, **kwargs: Any) -> Any:
-        """Draw the correspondences on the two original meshes (see
-        :func:`hiercorr.plotting.render_match`).
+        """Draw the result on the two original meshes: a dense map as a colour transferred
+        from target to source (:func:`hiercorr.plotting.render_dense`), else (or when
+        ``errors`` are given) the correspondences (:func:`hiercorr.plotting.render_match`).
 
         Parameters
         ----------
@@ -226,6 +240,15 @@ class MatchResult:
         a = getattr(source, "original", source)
         b = getattr(target, "original", target)
         c = self.correspondences
+        if self.dense is not None and errors is None and not kwargs:
+            from .plotting import render_dense
+
+            out = render_dense(a, b, self.dense, path, force=force)
+            if html is not None:
+                from .htmlview import dense_html
+
+                dense_html(a, b, self.dense, html, force=force)
+            return out
         out = render_match(a, b, c.source, c.target, path, errors=errors, force=force, **kwargs)
         if html is not None:
             from .htmlview import match_html

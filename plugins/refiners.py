@@ -1,0 +1,174 @@
+"""Refiners: turn the sparse hierarchical matches into a dense map of the working meshes.
+
+``none`` is the paper's output (no dense map). ``fmap`` (the default) fits a functional map on
+the prepared spectra with the matched keypoint pairs as landmark constraints (heat kernels
+centred at each landmark, in the spectral basis, plus Laplacian commutativity), then grows it
+by ZoomOut on farthest-point samples of both shapes, and reads the final point-to-point map
+once for every working-mesh vertex of the source. Its constants and the experiment that chose
+them: docs/paper-reading.md, "Issue 12".
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hiercorr.errors import RefinementError
+from threadpoolctl import threadpool_limits
+
+from hiercorr.fmap import (candidate_lists, fit_functional_map, grid_sample, landmark_coefficients,
+                           sampled_pointwise_map, zoomout)
+from hiercorr.hookspecs import hookimpl
+from hiercorr.params import check_float, check_int
+
+if TYPE_CHECKING:
+    from hiercorr.prepared import PreparedShape
+    from hiercorr.results import KeypointMatches
+
+__all__ = ["NoRefiner", "FunctionalMapRefiner", "landmark_vertices"]
+
+log = logging.getLogger(__name__)
+
+
+def landmark_vertices(source: "PreparedShape", target: "PreparedShape",
+                      matches: "KeypointMatches") -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Working-mesh vertices of the matched keypoint pairs: ``(source (M,), target (M,))``."""
+    pairs = matches.pairs
+    return (source.keypoints.indices[pairs.source].astype(np.int64),
+            target.keypoints.indices[pairs.target].astype(np.int64))
+
+
+@dataclass(frozen=True, kw_only=True)
+class NoRefiner:
+    """No refinement: the paper's sparse correspondences only (``MatchResult.dense`` is None)."""
+
+    name: ClassVar[str] = "none"
+
+    def refine(self, source: "PreparedShape", target: "PreparedShape",
+               matches: "KeypointMatches") -> NDArray[np.int64] | None:
+        """Return None: no dense map."""
+        return None
+
+
+@dataclass(frozen=True, kw_only=True)
+class FunctionalMapRefiner:
+    """Landmark-seeded functional map, then ZoomOut on samples (Melzi et al. 2019; Magnet and
+    Ovsjanikov 2023).
+
+    Parameters
+    ----------
+    k_init : int
+        Basis size of the first functional map, fitted to the landmarks.
+    k_final : int
+        Basis size ZoomOut grows to (clipped to the prepared spectra's size).
+    step : int
+        Basis growth per ZoomOut iteration.
+    n_times : int
+        Heat-kernel diffusion times per landmark, geometric from ``time_min`` to ``time_max``.
+    time_min : float
+        Smallest diffusion time, times 1 / lambda_k_init of the source (dimensionless).
+    time_max : float
+        Largest diffusion time, in the same unit.
+    w_lap : float
+        Weight of Laplacian commutativity in the first fit (eigenvalues divided by the largest).
+    sample : int
+        Evenly spread samples per shape (one per voxel) for the ZoomOut iterations.
+    n_cells : int
+        Final extraction: each source vertex is compared with the target vertices of the
+        ``n_cells`` samples nearest (in 3-D) to its best target sample.
+    inlier_factor : float
+        Landmark pairs whose residual under the first map exceeds this many times the median
+        are dropped and the map refitted once; 0 keeps every pair.
+    """
+
+    name: ClassVar[str] = "fmap"
+    k_init: int = 20
+    k_final: int = 80
+    step: int = 5
+    n_times: int = 3
+    time_min: float = 1.0
+    time_max: float = 16.0
+    w_lap: float = 0.01
+    sample: int = 2000
+    n_cells: int = 4
+    inlier_factor: float = 0.0
+
+    def __post_init__(self) -> None:
+        owner = f"refiner {self.name!r}"
+        check_int(owner, "k_init", self.k_init, low=2)
+        check_int(owner, "k_final", self.k_final, low=2)
+        check_int(owner, "step", self.step, low=1)
+        check_int(owner, "n_times", self.n_times, low=1)
+        check_float(owner, "time_min", self.time_min, low=0.0, closed="neither")
+        check_float(owner, "time_max", self.time_max, low=0.0, closed="neither")
+        check_float(owner, "w_lap", self.w_lap, low=0.0)
+        check_int(owner, "sample", self.sample, low=10)
+        check_int(owner, "n_cells", self.n_cells, low=1)
+        check_float(owner, "inlier_factor", self.inlier_factor, low=0.0)
+        if self.k_final < self.k_init:
+            from hiercorr.errors import ConfigError
+
+            raise ConfigError(f"{owner}: k_final must be >= k_init ({self.k_init}), got {self.k_final}")
+        if self.time_max < self.time_min:
+            from hiercorr.errors import ConfigError
+
+            raise ConfigError(f"{owner}: time_max must be >= time_min ({self.time_min}), got {self.time_max}")
+
+    def refine(self, source: "PreparedShape", target: "PreparedShape",
+               matches: "KeypointMatches") -> NDArray[np.int64]:
+        """Return ``(n_source_working,) int64``: a target working-mesh vertex per source vertex.
+
+        Raises
+        ------
+        RefinementError
+            With no matched pair to seed from, or spectra too small for ``k_init``.
+        """
+        pa, pb = landmark_vertices(source, target, matches)
+        if pa.size == 0:
+            raise RefinementError("the fmap refiner needs at least one matched pair as a seed, got none")
+        sa, sb = source.spectrum, target.spectrum
+        kmax = min(sa.k, sb.k)
+        if kmax < 2:
+            raise RefinementError(f"the fmap refiner needs spectra of >= 2 eigenpairs, got {sa.k} and {sb.k}")
+        k0, kf = min(self.k_init, kmax), min(self.k_final, kmax)
+        phi_a, phi_b = sa.eigenvectors, sb.eigenvectors
+        with threadpool_limits(1):  # one BLAS thread: the same answer and time on any machine load
+            c0 = self._initial_map(pa, pb, sa.eigenvalues, sb.eigenvalues, phi_a, phi_b, k0)
+            samp_a = grid_sample(source.mesh.vertices, self.sample)
+            samp_b = grid_sample(target.mesh.vertices, self.sample)
+            cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
+            c = zoomout(c0, phi_a[samp_a], phi_b[samp_b], kf, self.step)
+            return sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand)
+
+    def _initial_map(self, pa: NDArray[np.int64], pb: NDArray[np.int64], lam_a: NDArray[np.float64],
+                     lam_b: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
+                     k0: int) -> NDArray[np.float64]:
+        """The landmark-constrained functional map of size k0 (one inlier refit if asked)."""
+        unit = 1.0 / max(float(lam_a[k0 - 1]), 1e-12)
+        times = unit * np.geomspace(self.time_min, self.time_max, self.n_times)
+
+        def fit(keep: NDArray[np.bool_]) -> NDArray[np.float64]:
+            desc_a = landmark_coefficients(lam_a[:k0], phi_a[pa[keep], :k0], times)
+            desc_b = landmark_coefficients(lam_b[:k0], phi_b[pb[keep], :k0], times)
+            return fit_functional_map(desc_a, desc_b, lam_a[:k0], lam_b[:k0], self.w_lap)
+
+        keep = np.ones(pa.size, dtype=bool)
+        c0 = fit(keep)
+        if self.inlier_factor > 0 and pa.size >= 8:
+            res = np.linalg.norm(phi_a[pa, :k0] @ c0 - phi_b[pb, :k0], axis=1)
+            keep = res <= self.inlier_factor * float(np.median(res))
+            if 4 <= int(keep.sum()) < pa.size:
+                log.debug("fmap refiner: refitting on %d of %d landmark pairs", int(keep.sum()), pa.size)
+                c0 = fit(keep)
+        return c0
+
+
+@hookimpl
+def hiercorr_register_refiners(register: Callable[[type], None]) -> None:
+    """Register the built-in refiners."""
+    register(NoRefiner)
+    register(FunctionalMapRefiner)

@@ -1,0 +1,373 @@
+"""Functional maps seeded by landmark pairs, and ZoomOut spectral upsampling (pure numerics).
+
+Convention: a point-to-point map ``T`` sends each source vertex ``i`` to a target vertex
+``T(i)``; its functional map ``C`` (``ka x kb``) pulls target functions back to the source in
+the two Laplace-Beltrami bases: ``Phi_a C ~ Pi_T Phi_b`` (Ovsjanikov et al. 2012). ``T`` is read
+from ``C`` by nearest neighbours of the rows of ``Phi_a C`` among the rows of ``Phi_b``
+(exact nearest neighbours), and ZoomOut (Melzi et al. 2019) alternates the two while the basis grows.
+Following Magnet and Ovsjanikov (2023), the iterations run on an evenly spread sample of each
+shape; only the final extraction visits every source vertex, and it compares each with the
+target vertices near its best target sample only. Nothing here builds an ``n x n`` matrix:
+memory is O(n k) for the embeddings, O(s k) for the samples and O(1024 s) for a block of
+nearest-neighbour distances.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from .errors import HiercorrError
+
+__all__ = [
+    "FunctionalMapError",
+    "grid_sample",
+    "landmark_coefficients",
+    "fit_functional_map",
+    "nearest_rows",
+    "local_nearest_rows",
+    "candidate_lists",
+    "pointwise_map",
+    "functional_map_from_pointwise",
+    "sampled_pointwise_map",
+    "zoomout",
+]
+
+log = logging.getLogger(__name__)
+
+
+class FunctionalMapError(HiercorrError, ValueError):
+    """Inputs of a functional-map computation that do not fit together (shapes, sizes, seeds)."""
+
+
+def grid_sample(points: NDArray[np.float64], size: int) -> NDArray[np.int64]:
+    """An evenly spread sample of about ``size`` points: one per occupied cubic voxel.
+
+    The voxel edge is adjusted (a few passes) until the count is within 10% of ``size``; the
+    point kept per voxel is the one closest to the voxel's centre (deterministic, O(n log n),
+    unlike a farthest-point sample's O(n size)).
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    size : int
+        Wanted sample size; ``n`` or more keeps every point.
+
+    Returns
+    -------
+    (s,) int64
+        Sorted distinct row indices.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    n = p.shape[0]
+    if n == 0:
+        raise FunctionalMapError("grid_sample needs at least one point, got 0")
+    if size >= n:
+        return np.arange(n, dtype=np.int64)
+    lo = p.min(axis=0)
+    extent = float(np.max(p.max(axis=0) - lo)) or 1.0
+    edge = extent / max(np.sqrt(size), 1.0)
+    keep = np.arange(n, dtype=np.int64)
+    for _ in range(12):
+        cell = np.floor((p - lo) / edge)
+        off = np.sum((p - lo - (cell + 0.5) * edge) ** 2, axis=1)
+        order = np.lexsort((off, cell[:, 2], cell[:, 1], cell[:, 0]))
+        c = cell[order]
+        first = np.ones(n, dtype=bool)
+        first[1:] = np.any(c[1:] != c[:-1], axis=1)
+        keep = np.sort(order[first])
+        if abs(keep.size - size) <= 0.1 * size:
+            break
+        edge *= float(np.sqrt(keep.size / size)) ** (1.0 if keep.size > size else 0.8)
+    return keep.astype(np.int64)
+
+
+def landmark_coefficients(eigenvalues: NDArray[np.float64], rows: NDArray[np.float64],
+                          times: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Spectral coefficients of heat kernels centred at landmarks: no vertex-sized array.
+
+    The heat kernel ``k_t(p, .) = sum_l exp(-t lambda_l) phi_l(p) phi_l`` has coefficients
+    ``exp(-t lambda_l) phi_l(p)`` in the (M-orthonormal) basis.
+
+    Parameters
+    ----------
+    eigenvalues : (k,) float64
+    rows : (p, k) float64
+        The basis at the p landmark vertices.
+    times : (t,) float64
+        Diffusion times.
+
+    Returns
+    -------
+    (k, p * t) float64
+        One column per (time, landmark), each scaled to unit L2 norm (zero columns stay zero).
+    """
+    lam = np.asarray(eigenvalues, dtype=np.float64)
+    phi = np.asarray(rows, dtype=np.float64)
+    cols = [(np.exp(-t * lam)[:, None] * phi.T) for t in np.asarray(times, dtype=np.float64)]
+    coef = np.concatenate(cols, axis=1) if cols else np.zeros((lam.size, 0))
+    norm = np.linalg.norm(coef, axis=0)
+    return coef / np.where(norm > 0, norm, 1.0)
+
+
+def fit_functional_map(desc_a: NDArray[np.float64], desc_b: NDArray[np.float64],
+                       evals_a: NDArray[np.float64], evals_b: NDArray[np.float64],
+                       w_lap: float) -> NDArray[np.float64]:
+    """The functional map minimising ``|C B - A|^2 + w_lap |C Lb - La C|^2`` (closed form).
+
+    With diagonal eigenvalue matrices the problem separates by rows of ``C``: row ``r`` solves
+    ``c (B B^T + w_lap diag((lb - la_r)^2)) = a_r B^T``. Eigenvalues are divided by the
+    largest of both so that ``w_lap`` does not depend on the shapes' scale or basis size.
+
+    Parameters
+    ----------
+    desc_a : (ka, d) float64
+        Descriptor coefficients on the source.
+    desc_b : (kb, d) float64
+        The corresponding descriptors' coefficients on the target.
+    evals_a : (ka,) float64
+    evals_b : (kb,) float64
+    w_lap : float
+        Weight of Laplacian commutativity (>= 0).
+
+    Returns
+    -------
+    (ka, kb) float64
+    """
+    a = np.asarray(desc_a, dtype=np.float64)
+    b = np.asarray(desc_b, dtype=np.float64)
+    la, lb = np.asarray(evals_a, dtype=np.float64), np.asarray(evals_b, dtype=np.float64)
+    if a.shape[1] != b.shape[1] or a.shape[0] != la.size or b.shape[0] != lb.size:
+        raise FunctionalMapError(
+            f"descriptors (ka, d) {a.shape} and (kb, d) {b.shape} must share d and match the "
+            f"eigenvalues ({la.size}, {lb.size})"
+        )
+    scale = max(float(np.max(np.abs(la), initial=0.0)), float(np.max(np.abs(lb), initial=0.0)), 1e-12)
+    la, lb = la / scale, lb / scale
+    gram = b @ b.T                                   # (kb, kb)
+    rhs = a @ b.T                                    # (ka, kb)
+    ridge = 1e-9 * max(float(np.trace(gram)) / max(lb.size, 1), 1e-12)
+    out = np.empty((la.size, lb.size))
+    for r in range(la.size):
+        mat = gram + np.diag(w_lap * (lb - la[r]) ** 2 + ridge)
+        out[r] = np.linalg.solve(mat, rhs[r])        # mat is symmetric: c mat = rhs <=> mat c^T = rhs^T
+    return out
+
+
+NN_CHUNK = 1024
+"""Query rows per block of the brute-force nearest-neighbour search (memory: NN_CHUNK x base
+floats)."""
+
+
+def nearest_rows(query: NDArray[np.float64], base: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Index of the nearest row of ``base`` for every row of ``query`` (exact, Euclidean).
+
+    Brute force in blocks of :data:`NN_CHUNK` queries through one matrix product each:
+    ``|q - b|^2 = |q|^2 - 2 q.b + |b|^2``. In the 30-100 dimensions of a spectral embedding
+    this is 2-5x faster than scipy's cKDTree (cat1 -> cat0 at 10k vertices, same run:
+    docs/paper-reading.md, "Issue 12").
+
+    Parameters
+    ----------
+    query : (q, k) float64
+    base : (b, k) float64
+
+    Returns
+    -------
+    (q,) int64
+    """
+    q = np.asarray(query, dtype=np.float64)
+    b = np.asarray(base, dtype=np.float64)
+    if q.ndim != 2 or b.ndim != 2 or q.shape[1] != b.shape[1] or b.shape[0] == 0:
+        raise FunctionalMapError(f"query (q, k) and base (b, k) with b >= 1 expected, got {q.shape} and {b.shape}")
+    bb = np.einsum("ij,ij->i", b, b)
+    out = np.empty(q.shape[0], dtype=np.int64)
+    for s in range(0, q.shape[0], NN_CHUNK):
+        d = bb[None, :] - 2.0 * (q[s:s + NN_CHUNK] @ b.T)
+        out[s:s + NN_CHUNK] = np.argmin(d, axis=1)
+    return out
+
+
+def local_nearest_rows(query: NDArray[np.float64], base: NDArray[np.float64],
+                       candidates: NDArray[np.int64], start: NDArray[np.int64]) -> NDArray[np.int64]:
+    """For every query row, the nearest base row among a short candidate list.
+
+    Parameters
+    ----------
+    query : (q, k) float64
+    base : (b, k) float64
+    candidates : (c, w) int64
+        Candidate lists (rows of ``base``), padded with -1.
+    start : (q,) int64
+        Which candidate list each query uses.
+
+    Returns
+    -------
+    (q,) int64
+        Rows of ``base``.
+    """
+    out = np.empty(query.shape[0], dtype=np.int64)
+    step = max(1, (8 << 20) // max(1, candidates.shape[1] * base.shape[1] * 8))  # ~8 MB blocks
+    for s in range(0, query.shape[0], step):
+        cand = candidates[start[s:s + step]]                         # (r, w)
+        diff = base[np.maximum(cand, 0)] - query[s:s + step, None, :]  # (r, w, k)
+        d = np.einsum("rwk,rwk->rw", diff, diff)
+        d[cand < 0] = np.inf
+        out[s:s + step] = cand[np.arange(cand.shape[0]), np.argmin(d, axis=1)]
+    return out
+
+
+def candidate_lists(points: NDArray[np.float64], samples: NDArray[np.int64],
+                    n_cells: int) -> NDArray[np.int64]:
+    """Per sample, the points whose nearest sample (3-D) is one of its ``n_cells`` nearest samples.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    samples : (s,) int64
+        Rows of ``points``.
+    n_cells : int
+        Neighbouring samples whose cells are joined (the sample's own included).
+
+    Returns
+    -------
+    (s, w) int64
+        Padded with -1.
+    """
+    tree = cKDTree(points[samples])
+    _, owner = tree.query(points, k=1)
+    m = int(min(max(n_cells, 1), samples.size))
+    _, neigh = tree.query(points[samples], k=m)
+    neigh = np.asarray(neigh).reshape(samples.size, m)
+    order = np.argsort(owner, kind="stable")
+    counts = np.bincount(owner, minlength=samples.size)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    sizes = counts[neigh].sum(axis=1)
+    width = int(min(sizes.max(), max(np.percentile(sizes, 98), 1)))  # rare huge lists are cut
+    out = np.full((samples.size, width), -1, dtype=np.int64)
+    for i in range(samples.size):
+        members = np.concatenate([order[starts[j]:starts[j + 1]] for j in neigh[i]])
+        if members.size > width:  # keep the nearest to the sample
+            d = np.sum((points[members] - points[samples[i]]) ** 2, axis=1)
+            members = members[np.argsort(d, kind="stable")[:width]]
+        out[i, :members.size] = members
+    return out
+
+
+def pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
+                  phi_b: NDArray[np.float64]) -> NDArray[np.int64]:
+    """The point-to-point map of a functional map: row i of ``phi_a @ C`` to its nearest row of
+    ``phi_b``.
+
+    Parameters
+    ----------
+    fmap : (ka, kb) float64
+    phi_a : (q, >=ka) float64
+        Source basis at the query vertices (only the first ka columns are read).
+    phi_b : (b, >=kb) float64
+        Target basis at the candidate vertices.
+
+    Returns
+    -------
+    (q,) int64
+        Indices into the rows of ``phi_b``.
+    """
+    ka, kb = fmap.shape
+    return nearest_rows(phi_a[:, :ka] @ fmap, phi_b[:, :kb])
+
+
+def functional_map_from_pointwise(phi_a: NDArray[np.float64], phi_b_mapped: NDArray[np.float64],
+                                  weights: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """The functional map of a point-to-point map known at sample vertices (least squares).
+
+    Parameters
+    ----------
+    phi_a : (s, ka) float64
+        Source basis at the samples.
+    phi_b_mapped : (s, kb) float64
+        Target basis at the samples' images.
+    weights : (s,) float64, optional
+        Area weights of the samples (uniform if None).
+
+    Returns
+    -------
+    (ka, kb) float64
+    """
+    if weights is not None:
+        w = np.sqrt(np.asarray(weights, dtype=np.float64))[:, None]
+        phi_a, phi_b_mapped = phi_a * w, phi_b_mapped * w
+    sol, *_ = np.linalg.lstsq(phi_a, phi_b_mapped, rcond=None)
+    return sol
+
+
+def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
+                          samples_b: NDArray[np.int64], candidates: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Point-to-point map of a functional map, searched coarse to fine: each query row of
+    ``phi_a @ C`` finds its nearest target sample, then its nearest target vertex among that
+    sample's candidate list (:func:`candidate_lists`).
+
+    Parameters
+    ----------
+    fmap : (ka, kb) float64
+    phi_a : (q, >=ka) float64
+        Source basis at the query vertices.
+    phi_b : (nb, >=kb) float64
+        Target basis at every target vertex.
+    samples_b : (s,) int64
+        Target samples (rows of ``phi_b``).
+    candidates : (s, w) int64
+        Per sample, target vertices to compare (-1 padded).
+
+    Returns
+    -------
+    (q,) int64
+        Target vertices.
+    """
+    ka, kb = fmap.shape
+    emb = phi_a[:, :ka] @ fmap
+    base = phi_b[:, :kb]
+    best = nearest_rows(emb, base[samples_b])
+    return local_nearest_rows(emb, base, candidates, best)
+
+
+def zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
+            k_final: int, step: int, weights: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """ZoomOut: grow a square functional map from its size to ``k_final`` by ``step``.
+
+    Each iteration reads the point-to-point map of the current ``C`` between the two samples
+    (nearest rows of ``phi_a @ C`` among the rows of ``phi_b``) and fits a ``step``-larger
+    ``C`` to it by least squares.
+
+    Parameters
+    ----------
+    fmap : (k0, k0) float64
+    phi_a : (sa, >=k_final) float64
+        Source basis at the source samples.
+    phi_b : (sb, >=k_final) float64
+        Target basis at the target samples.
+    k_final : int
+    step : int
+        >= 1.
+    weights : (sa,) float64, optional
+        Area weights of the source samples.
+
+    Returns
+    -------
+    (k_final, k_final) float64
+    """
+    c = np.asarray(fmap, dtype=np.float64)
+    if c.shape[0] != c.shape[1]:
+        raise FunctionalMapError(f"zoomout starts from a square functional map, got {c.shape}")
+    if k_final > min(phi_a.shape[1], phi_b.shape[1]):
+        raise FunctionalMapError(
+            f"k_final={k_final} exceeds the bases ({phi_a.shape[1]}, {phi_b.shape[1]} columns)"
+        )
+    k = c.shape[0]
+    while k < k_final:
+        k = min(k + max(int(step), 1), k_final)
+        t = nearest_rows(phi_a[:, :c.shape[0]] @ c, phi_b[:, :c.shape[1]])
+        c = functional_map_from_pointwise(phi_a[:, :k], phi_b[t, :k], weights)
+    return c
