@@ -21,9 +21,9 @@ from hiercorr.errors import RefinementError
 from threadpoolctl import threadpool_limits
 
 from hiercorr.fmap import (candidate_lists, fit_functional_map, grid_sample, landmark_coefficients,
-                           sampled_pointwise_map, zoomout)
+                           nearest_rows, sampled_pointwise_map, zoomout)
 from hiercorr.hookspecs import hookimpl
-from hiercorr.params import check_float, check_int
+from hiercorr.params import check_bool, check_float, check_int
 
 if TYPE_CHECKING:
     from hiercorr.prepared import PreparedShape
@@ -83,19 +83,33 @@ class FunctionalMapRefiner:
     inlier_factor : float
         Landmark pairs whose residual under the first map exceeds this many times the median
         are dropped and the map refitted once; 0 keeps every pair.
+    consensus : int
+        Random landmark subsets tried (seeded, deterministic) to find the largest set of
+        mutually consistent seed pairs before the fit; 0 fits on every pair. A pair is
+        consistent with a map when, among the seed's target keypoints, the map sends its source
+        keypoint nearest to its own target keypoint.
+    consensus_size : int
+        Pairs per random subset.
+    pin_landmarks : bool
+        Send each seed pair the consensus kept to its own target keypoint in the dense map
+        (hard constraints); the pairs it dropped, and all pairs when False, are re-read from
+        the spectral map.
     """
 
     name: ClassVar[str] = "fmap"
-    k_init: int = 20
+    k_init: int = 15
     k_final: int = 80
     step: int = 5
     n_times: int = 3
     time_min: float = 1.0
     time_max: float = 16.0
-    w_lap: float = 0.01
+    w_lap: float = 1.0
     sample: int = 2000
     n_cells: int = 4
     inlier_factor: float = 0.0
+    consensus: int = 300
+    consensus_size: int = 4
+    pin_landmarks: bool = True
 
     def __post_init__(self) -> None:
         owner = f"refiner {self.name!r}"
@@ -109,6 +123,9 @@ class FunctionalMapRefiner:
         check_int(owner, "sample", self.sample, low=10)
         check_int(owner, "n_cells", self.n_cells, low=1)
         check_float(owner, "inlier_factor", self.inlier_factor, low=0.0)
+        check_int(owner, "consensus", self.consensus, low=0)
+        check_int(owner, "consensus_size", self.consensus_size, low=2)
+        check_bool(owner, "pin_landmarks", self.pin_landmarks)
         if self.k_final < self.k_init:
             from hiercorr.errors import ConfigError
 
@@ -137,17 +154,20 @@ class FunctionalMapRefiner:
         k0, kf = min(self.k_init, kmax), min(self.k_final, kmax)
         phi_a, phi_b = sa.eigenvectors, sb.eigenvectors
         with threadpool_limits(1):  # one BLAS thread: the same answer and time on any machine load
-            c0 = self._initial_map(pa, pb, sa.eigenvalues, sb.eigenvalues, phi_a, phi_b, k0)
+            c0, keep = self._initial_map(pa, pb, sa.eigenvalues, sb.eigenvalues, phi_a, phi_b, k0)
             samp_a = grid_sample(source.mesh.vertices, self.sample)
             samp_b = grid_sample(target.mesh.vertices, self.sample)
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
             c = zoomout(c0, phi_a[samp_a], phi_b[samp_b], kf, self.step)
-            return sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand)
+            out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand)
+        if self.pin_landmarks:  # only the pairs the consensus kept: the others are re-read
+            out[pa[keep]] = pb[keep]
+        return out
 
     def _initial_map(self, pa: NDArray[np.int64], pb: NDArray[np.int64], lam_a: NDArray[np.float64],
                      lam_b: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
-                     k0: int) -> NDArray[np.float64]:
-        """The landmark-constrained functional map of size k0 (one inlier refit if asked)."""
+                     k0: int) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """The landmark-constrained functional map of size k0, and the seed pairs it kept."""
         unit = 1.0 / max(float(lam_a[k0 - 1]), 1e-12)
         times = unit * np.geomspace(self.time_min, self.time_max, self.n_times)
 
@@ -157,6 +177,8 @@ class FunctionalMapRefiner:
             return fit_functional_map(desc_a, desc_b, lam_a[:k0], lam_b[:k0], self.w_lap)
 
         keep = np.ones(pa.size, dtype=bool)
+        if self.consensus > 0 and pa.size > self.consensus_size:
+            keep = self._consensus(pa, pb, phi_a, phi_b, k0, fit)
         c0 = fit(keep)
         if self.inlier_factor > 0 and pa.size >= 8:
             res = np.linalg.norm(phi_a[pa, :k0] @ c0 - phi_b[pb, :k0], axis=1)
@@ -164,7 +186,29 @@ class FunctionalMapRefiner:
             if 4 <= int(keep.sum()) < pa.size:
                 log.debug("fmap refiner: refitting on %d of %d landmark pairs", int(keep.sum()), pa.size)
                 c0 = fit(keep)
-        return c0
+        return c0, keep
+
+    def _consensus(self, pa: NDArray[np.int64], pb: NDArray[np.int64], phi_a: NDArray[np.float64],
+                   phi_b: NDArray[np.float64], k0: int, fit: Callable[[NDArray[np.bool_]], NDArray[np.float64]]
+                   ) -> NDArray[np.bool_]:
+        """The largest set of seed pairs consistent with a map fitted on a random subset."""
+        rng = np.random.default_rng(0)
+        emb_a, emb_b = phi_a[pa, :k0], phi_b[pb, :k0]
+        own = np.arange(pa.size)
+        best = np.ones(pa.size, dtype=bool)
+        best_count = -1
+        for _ in range(self.consensus):
+            subset = np.zeros(pa.size, dtype=bool)
+            subset[rng.choice(pa.size, size=self.consensus_size, replace=False)] = True
+            c = fit(subset)
+            consistent = nearest_rows(emb_a @ c, emb_b) == own
+            count = int(consistent.sum())
+            if count > best_count:
+                best, best_count = consistent, count
+        if best_count < self.consensus_size:
+            return np.ones(pa.size, dtype=bool)
+        log.debug("fmap refiner: %d of %d seed pairs are consistent", best_count, pa.size)
+        return best
 
 
 @hookimpl

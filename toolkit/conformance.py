@@ -8,6 +8,7 @@ failure) naming what was expected and what came. The checks use explicit raises,
     from hiercorr.conformance import check_plugin_class, check_iqp_solver
     check_plugin_class(MySolver)
     check_iqp_solver(MySolver())
+    check_refiner(MyRefiner())     # a refiner: valid, deterministic, accurate from a true seed
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ __all__ = [
     "check_iqp_solver",
     "check_iqp_solver_timeout",
     "DEFAULT_SIZES",
+    "check_refiner",
+    "refiner_fixture",
 ]
 
 DEFAULT_SIZES: tuple[tuple[int, int], ...] = ((1, 1), (1, 4), (2, 2), (3, 3), (3, 5), (4, 4), (4, 6), (5, 5))
@@ -271,3 +274,110 @@ def check_plugin_class(cls: type) -> None:
         except Exception as exc:
             _fail(f"{label}({p.name}=object()) raised {type(exc).__name__}: {exc}; expected ConfigError")
         _fail(f"{label}({p.name}=object()) was accepted; expected ConfigError for a bad value")
+
+
+def refiner_fixture(resolution: int = 1500) -> tuple[Any, Any, NDArray[np.int64]]:
+    """A small prepared pair with a known exact map, for :func:`check_refiner`.
+
+    The demo's procedural figure and its bent, re-indexed twin (:func:`hiercorr.demo.demo_pair`),
+    prepared with the default pipeline at ``resolution`` vertices.
+
+    Returns
+    -------
+    source, target : PreparedShape
+    truth : (n_source_working,) int64
+        The target working-mesh vertex nearest each source working vertex's true image.
+    """
+    from .demo import demo_pair
+    from .pipeline import Pipeline
+
+    pair = demo_pair(resolution=resolution)
+    pipe = Pipeline({"refine": "none", "preprocess": {"target_vertices": 10 * resolution}})
+    a, b = pipe.prepare(pair.source), pipe.prepare(pair.target)
+    truth = b.from_original[pair.ground_truth[a.to_original]]
+    return a, b, np.asarray(truth, dtype=np.int64)
+
+
+def _seed(source: Any, target: Any, truth: NDArray[np.int64], n: int, *, wrong: bool, seed: int) -> Any:
+    """KeypointMatches of ``n`` source keypoints sent to the target keypoint nearest their true
+    image (``wrong``: to a random target keypoint instead)."""
+    from scipy.spatial import cKDTree
+
+    from .results import Correspondences, KeypointMatches
+
+    rng = np.random.default_rng(seed)
+    k_a, k_b = len(source.keypoints), len(target.keypoints)
+    src = np.sort(rng.choice(k_a, size=min(n, k_a), replace=False)).astype(np.int64)
+    if wrong:
+        tgt = rng.integers(0, k_b, size=src.size).astype(np.int64)
+    else:
+        images = target.mesh.vertices[truth[source.keypoints.indices[src]]]
+        _, tgt = cKDTree(target.mesh.vertices[target.keypoints.indices]).query(images)
+        tgt = np.asarray(tgt, dtype=np.int64)
+    z = np.zeros(src.size)
+    return KeypointMatches(Correspondences(src, tgt, z.astype(np.int64), z))
+
+
+def check_refiner(refiner: Any, *, fixture: tuple[Any, Any, NDArray[np.int64]] | None = None,
+                  max_error: float = 0.05) -> None:
+    """Check a refiner instance against the refiner contract.
+
+    Checked: the class contract (:func:`check_plugin_class`); ``refine`` returns None or a
+    ``(n_source_working,)`` integer array of target working-mesh vertices; it is deterministic;
+    from a correct seed its map's mean distance to the exact map is at most ``max_error``
+    (unit-area working meshes, Euclidean); from a poor seed (3 pairs), a wrong seed (random
+    pairs) and an empty seed it returns a valid map or raises
+    :class:`hiercorr.errors.RefinementError`, nothing else.
+
+    Parameters
+    ----------
+    refiner : Refiner
+        An instance.
+    fixture : (source, target, truth), optional
+        From :func:`refiner_fixture` (built when None; a few seconds).
+    max_error : float
+        Bound on the correct-seed map's mean error, in units of sqrt(area).
+
+    Raises
+    ------
+    ConformanceError
+    """
+    from .errors import RefinementError
+
+    check_plugin_class(type(refiner))
+    a, b, truth = fixture if fixture is not None else refiner_fixture()
+    label = type(refiner).__name__
+
+    def valid(out: Any, what: str) -> NDArray[np.int64] | None:
+        if out is None:
+            return None
+        arr = np.asarray(out)
+        if arr.shape != (a.mesh.n_vertices,) or arr.dtype.kind not in "iu":
+            _fail(f"{label}.refine ({what}) must return None or ({a.mesh.n_vertices},) integers, "
+                  f"got {arr.dtype} {arr.shape}")
+        if arr.size and (arr.min() < 0 or arr.max() >= b.mesh.n_vertices):
+            _fail(f"{label}.refine ({what}) returned vertices outside [0, {b.mesh.n_vertices - 1}]: "
+                  f"[{int(arr.min())}, {int(arr.max())}]")
+        return arr.astype(np.int64)
+
+    good = _seed(a, b, truth, len(a.keypoints), wrong=False, seed=0)
+    first = valid(refiner.refine(a, b, good), "correct seed")
+    second = valid(refiner.refine(a, b, good), "correct seed, again")
+    if (first is None) != (second is None) or (first is not None and not np.array_equal(first, second)):
+        _fail(f"{label}.refine is not deterministic: two calls on the same input differ")
+    if first is not None:
+        err = float(np.linalg.norm(b.mesh.vertices[first] - b.mesh.vertices[truth], axis=1).mean())
+        if not err <= max_error:
+            _fail(f"{label}.refine from a correct seed: mean error {err:.4f} x sqrt(area), expected <= {max_error}")
+    for what, matches in (("poor seed of 3 pairs", _seed(a, b, truth, 3, wrong=False, seed=1)),
+                          ("wrong seed", _seed(a, b, truth, len(a.keypoints), wrong=True, seed=2)),
+                          ("empty seed", _seed(a, b, truth, 0, wrong=False, seed=3))):
+        try:
+            valid(refiner.refine(a, b, matches), what)
+        except RefinementError:
+            continue
+        except ConformanceError:
+            raise
+        except Exception as exc:
+            _fail(f"{label}.refine ({what}) raised {type(exc).__name__}: {exc}; expected a valid map "
+                  "or RefinementError")

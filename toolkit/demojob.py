@@ -33,7 +33,8 @@ def run_demo(out: Path, *, force: bool = False,
     -------
     dict of str to Path
         The files written: meshes, ground truth, ``correspondences.csv``, ``result.json``,
-        ``match.png`` and ``match.html``.
+        ``match.png``, ``match.html``, and with a refiner the dense map ``dense-map.txt`` (one
+        target vertex per source vertex) and its colour-transfer picture ``dense.png``.
 
     Raises
     ------
@@ -49,7 +50,7 @@ def run_demo(out: Path, *, force: bool = False,
     from .plotting import render_match
 
     out = Path(out)
-    names = ["correspondences.csv", "result.json", "match.png", "match.html"]
+    names = ["correspondences.csv", "result.json", "match.png", "match.html", "dense-map.txt", "dense.png"]
     for name in names:
         check_writable(out / name, force)
     pair = demo_pair()
@@ -63,12 +64,30 @@ def run_demo(out: Path, *, force: bool = False,
     echo(f"{len(result)} correspondences in {t['matching']:.3f} s of matching "
          f"(preparation {t['prepare_source']:.2f} s + {t['prepare_target']:.2f} s)")
     echo(describe_report(report))
+    dense_report = None
+    if result.dense is not None:
+        from .evaluation import evaluate_dense
+
+        dense_report = evaluate_dense(pair.target, result.dense, pair.ground_truth, target_symmetry=pair.symmetry)
+        echo(f"dense map: a target vertex for each of the {result.dense.size} source vertices "
+             f"(refine {t.get('refine', 0.0):.2f} s); error on {dense_report.n_pairs} sampled vertices: "
+             f"{dense_report.mean_error_normalized:.4f} x sqrt(area)")
     files["correspondences"] = write_result(result, out / names[0], force=force)
-    files["result"] = write_result(result, out / names[1], force=force, report=report)
+    files["result"] = write_result(result, out / names[1], force=force, report=report, dense_report=dense_report)
     files["picture"] = render_match(pair.source, pair.target, c.source, c.target, out / names[2], force=force,
                                     title=f"hiercorr demo: {len(result)} correspondences")
     files["html"] = match_html(pair.source, pair.target, c.source, c.target, out / names[3],
                                errors=report.errors, force=force)
-    for key in ("correspondences", "result", "picture", "html"):
+    keys = ["correspondences", "result", "picture", "html"]
+    if result.dense is not None:
+        from .meshio import write_vertex_map
+        from .plotting import render_dense
+
+        files["dense"] = write_vertex_map(result.dense, out / names[4], force=force,
+                                          header="hiercorr demo dense map: line i = target vertex of source vertex i")
+        files["dense_picture"] = render_dense(pair.source, pair.target, result.dense, out / names[5], force=force,
+                                              title="hiercorr demo: dense map, colours carried from target to source")
+        keys += ["dense", "dense_picture"]
+    for key in keys:
         echo(f"wrote {files[key]}")
     return files

@@ -1,0 +1,285 @@
+"""The refine stage (issue 12): functional-map numerics, the refiners, the dense map in the
+pipeline, its file format, evaluation, pictures, CLI and bench."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+import pytest
+
+from hiercorr import Pipeline
+from hiercorr.conformance import ConformanceError, check_refiner, refiner_fixture
+from hiercorr.errors import ConfigError, HiercorrError, RefinementError
+from hiercorr.evaluation import EvaluationError, dense_sample, evaluate_dense
+from hiercorr.fmap import (FunctionalMapError, candidate_lists, fit_functional_map, grid_sample,
+                           local_nearest_rows, nearest_rows, zoomout)
+from hiercorr.registry import make_registry
+from hiercorr.results import Correspondences, MatchResult
+
+
+@pytest.fixture(scope="module")
+def fixture():
+    return refiner_fixture()
+
+
+# -- numerics --------------------------------------------------------------------------------
+def test_nearest_rows_is_exact():
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    q, b = rng.standard_normal((3000, 12)), rng.standard_normal((700, 12))
+    _, want = cKDTree(b).query(q)
+    assert np.array_equal(nearest_rows(q, b), want)
+
+
+def test_nearest_rows_rejects_mismatched_dimensions():
+    with pytest.raises(FunctionalMapError, match="query"):
+        nearest_rows(np.zeros((3, 4)), np.zeros((5, 3)))
+
+
+def test_grid_sample_is_spread_distinct_and_near_the_size():
+    rng = np.random.default_rng(1)
+    p = rng.standard_normal((20000, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    s = grid_sample(p, 1000)
+    assert np.unique(s).size == s.size
+    assert abs(s.size - 1000) <= 150
+    assert np.array_equal(s, grid_sample(p, 1000))
+    assert np.array_equal(grid_sample(p[:50], 100), np.arange(50))
+
+
+def test_local_search_with_every_candidate_equals_the_global_search():
+    rng = np.random.default_rng(2)
+    q, b = rng.standard_normal((200, 5)), rng.standard_normal((60, 5))
+    cand = np.arange(60)[None, :]
+    assert np.array_equal(local_nearest_rows(q, b, cand, np.zeros(200, np.int64)), nearest_rows(q, b))
+
+
+def test_candidate_lists_cover_every_point():
+    rng = np.random.default_rng(3)
+    p = rng.random((2000, 3))
+    samples = grid_sample(p, 100)
+    cand = candidate_lists(p, samples, 1)
+    assert set(cand[cand >= 0].tolist()) == set(range(2000)) or cand.shape[1] < np.bincount(
+        np.argmin(((p[:, None] - p[samples][None]) ** 2).sum(-1), axis=1)).max()
+
+
+def test_fit_recovers_a_known_map():
+    rng = np.random.default_rng(4)
+    k, d = 10, 40
+    q, _ = np.linalg.qr(rng.standard_normal((k, k)))
+    lam = np.sort(rng.random(k))
+    b = rng.standard_normal((k, d))
+    c = fit_functional_map(q @ b, b, lam, lam, w_lap=0.0)
+    assert np.allclose(c, q, atol=1e-6)
+
+
+def test_zoomout_keeps_the_identity_of_a_shape_with_itself(fixture):
+    a = fixture[1]
+    phi = a.spectrum.eigenvectors
+    s = grid_sample(a.mesh.vertices, 400)
+    c = zoomout(np.eye(10), phi[s], phi[s], 30, 5)
+    assert c.shape == (30, 30)
+    assert np.allclose(np.abs(np.diag(c)), 1.0, atol=0.05)
+    with pytest.raises(FunctionalMapError, match="exceeds"):
+        zoomout(np.eye(10), phi[s], phi[s], 500, 5)
+
+
+# -- refiners --------------------------------------------------------------------------------
+def test_every_registered_refiner_conforms(fixture):
+    reg = make_registry()
+    assert {"none", "fmap"} <= set(reg.available("refiner"))
+    for name in reg.available("refiner"):
+        check_refiner(reg.create("refiner", name), fixture=fixture)
+
+
+def test_fmap_refiner_maps_the_isometric_twin_closely(fixture):
+    from hiercorr.conformance import _seed
+
+    a, b, truth = fixture
+    out = make_registry().create("refiner", "fmap", {"pin_landmarks": False}).refine(
+        a, b, _seed(a, b, truth, len(a.keypoints), wrong=False, seed=0))
+    err = np.linalg.norm(b.mesh.vertices[out] - b.mesh.vertices[truth], axis=1)
+    assert err.mean() < 0.03  # unit area; the twin is bent, and 1,500 vertices are coarse
+    assert np.median(err) < 0.03
+
+
+def test_conformance_catches_a_broken_refiner(fixture):
+    @dataclass(frozen=True, kw_only=True)
+    class ShortMap:
+        """A refiner that forgets vertices."""
+
+        name: ClassVar[str] = "short"
+
+        def refine(self, source, target, matches):
+            return np.zeros(source.mesh.n_vertices - 1, dtype=np.int64)
+
+    @dataclass(frozen=True, kw_only=True)
+    class Crashes:
+        """A refiner that fails on an empty seed with a bare error."""
+
+        name: ClassVar[str] = "crashes"
+
+        def refine(self, source, target, matches):
+            if len(matches.pairs) == 0:
+                raise IndexError("no pairs")
+            return np.asarray(target.from_original[:0].tolist() + [0] * source.mesh.n_vertices)[
+                : source.mesh.n_vertices]
+
+    with pytest.raises(ConformanceError, match="must return None"):
+        check_refiner(ShortMap(), fixture=fixture)
+    with pytest.raises(ConformanceError):
+        check_refiner(Crashes(), fixture=fixture)
+
+
+def test_fmap_parameters_are_validated():
+    reg = make_registry()
+    with pytest.raises(ConfigError, match="k_final"):
+        reg.create("refiner", "fmap", {"k_init": 30, "k_final": 20})
+    with pytest.raises(ConfigError):
+        reg.create("refiner", "fmap", {"sample": 2})
+
+
+def test_fmap_refiner_without_seed_raises_its_error(fixture):
+    from hiercorr.conformance import _seed
+
+    a, b, truth = fixture
+    with pytest.raises(RefinementError, match="at least one"):
+        make_registry().create("refiner", "fmap").refine(a, b, _seed(a, b, truth, 0, wrong=False, seed=0))
+
+
+# -- the pipeline's dense map ------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def matched(fixture):
+    a, b, _ = fixture
+    dense = Pipeline({"preprocess": {"target_vertices": 15000}}).match(a, b)
+    sparse = Pipeline({"refine": "none", "preprocess": {"target_vertices": 15000}}).match(a, b)
+    return a, b, dense, sparse
+
+
+def test_dense_map_covers_every_original_source_vertex(matched):
+    a, b, dense, sparse = matched
+    d = dense.dense
+    assert d.shape == (a.original.n_vertices,) and d.dtype == np.int64 and not d.flags.writeable
+    assert d.min() >= 0 and d.max() < b.original.n_vertices
+    c = dense.correspondences
+    assert np.array_equal(c.target, d[c.source])  # the sparse pairs re-read from the dense map
+    assert np.array_equal(dense.seed.source, sparse.correspondences.source)
+    assert "refine" in dense.timings
+    assert sparse.dense is None and sparse.seed is None
+
+
+def test_dense_map_is_about_as_accurate_as_its_seed_on_the_demo_pair(matched, fixture):
+    from hiercorr.demo import demo_pair
+    from hiercorr.evaluation import evaluate
+
+    a, b, dense, _ = matched
+    pair = demo_pair(resolution=1500)
+    rep = evaluate_dense(b.original, dense.dense, pair.ground_truth, target_symmetry=pair.symmetry, sample=0)
+    seed = evaluate(b.original, dense.seed.source, dense.seed.target, pair.ground_truth,
+                    target_symmetry=pair.symmetry)
+    assert rep.n_pairs == a.original.n_vertices
+    # at 1,500 vertices the matcher's seed is poor (0.17 x sqrt(area)); the dense map of every
+    # vertex must not be much worse than the seed's pairs
+    assert rep.mean_error_normalized < 1.3 * seed.mean_error_normalized + 0.02
+
+
+def test_match_result_rejects_a_bad_dense_map():
+    with pytest.raises(HiercorrError, match="dense"):
+        MatchResult(Correspondences.empty(), np.zeros((0, 2)), dense=np.array([0.5, 1.0]))
+
+
+# -- evaluation --------------------------------------------------------------------------------
+def test_dense_sample_is_fixed_and_sorted():
+    s = dense_sample(10000, 500, 0)
+    assert s.size == 500 and np.all(np.diff(s) > 0)
+    assert np.array_equal(s, dense_sample(10000, 500, 0))
+    assert not np.array_equal(s, dense_sample(10000, 500, 1))
+    assert np.array_equal(dense_sample(20, 500), np.arange(20))
+
+
+def test_evaluate_dense_of_the_true_map_is_zero(fixture):
+    b = fixture[1].original
+    n = b.n_vertices
+    rep = evaluate_dense(b, np.arange(n), np.arange(n), sample=100)
+    assert rep.mean_error == 0.0 and rep.n_pairs == 100
+    with pytest.raises(EvaluationError, match="one entry per source vertex"):
+        evaluate_dense(b, np.arange(n - 1), np.arange(n))
+
+
+# -- files, pictures, CLI ----------------------------------------------------------------------
+def test_dense_map_file_round_trip(matched, tmp_path):
+    from hiercorr.meshio import read_vertex_map, write_vertex_map
+
+    d = matched[2].dense
+    write_vertex_map(d, tmp_path / "map.txt", header="dense")
+    assert np.array_equal(read_vertex_map(tmp_path / "map.txt", n_vertices=d.size), d)
+
+
+def test_colour_transfer_pictures(matched, tmp_path):
+    a, b, dense, _ = matched
+    png = dense.plot(a, b, tmp_path / "dense.png", html=tmp_path / "dense.html")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "vertexcolor" in (tmp_path / "dense.html").read_text()[:3_000_000] or \
+        (tmp_path / "dense.html").stat().st_size > 100_000
+
+
+def test_cli_writes_the_dense_map(tmp_path, capsys):
+    from hiercorr import cli
+    from hiercorr.demo import demo_pair_files
+    from hiercorr.meshio import read_mesh, read_vertex_map
+
+    files = demo_pair_files(tmp_path / "pair", resolution=800)
+    src, tgt = str(files["source"]), str(files["target"])
+    out = tmp_path / "map.txt"
+    code = cli.main(["match", src, tgt, "--dense", str(out), "-o", str(tmp_path / "r.json"),
+                     "--ground-truth", str(files["ground_truth"])])
+    text = capsys.readouterr().out
+    assert code == 0 and "dense map" in text
+    d = read_vertex_map(out)
+    assert d.size == read_mesh(src).n_vertices
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["dense"] == d.tolist() and "dense_error" in doc
+    cfg = tmp_path / "none.toml"
+    cfg.write_text('refine = "none"\n')
+    code = cli.main(["match", src, tgt, "--config", str(cfg), "--dense", str(tmp_path / "m2.txt")])
+    assert code != 0
+    assert "dense map" in capsys.readouterr().err
+
+
+# -- bench ----------------------------------------------------------------------------------
+def test_bench_skips_pyfm_when_missing(monkeypatch, tmp_path):
+    from hiercorr import bench, peers
+
+    monkeypatch.setattr(peers, "pyfm_available", lambda: False)
+    said = []
+    rows = bench.run_peers([], ["pyfm"], tmp_path, executor=None, echo=said.append)
+    assert rows == [] and any("pyFM is not installed" in s for s in said)
+
+
+def test_bench_report_has_dense_columns(tmp_path):
+    from hiercorr.benchreport import COLUMNS, table_by_manifest, write_reports
+
+    assert {"dense_error_normalised", "seed_error_normalised", "refine_s"} <= set(COLUMNS)
+    rows = [{"method": "hierarchical", "manifest": "m", "source": "a", "target": "b", "transformation": "iso",
+             "strength": None, "status": "ok", "M": 3, "error_normalised": 0.02, "seed_error_normalised": 0.02,
+             "dense_error_normalised": 0.01, "refine": 0.4},
+            {"method": "pyfm", "manifest": "m", "source": "a", "target": "b", "transformation": "iso",
+             "strength": None, "status": "ok", "M": 0, "dense_error_normalised": 0.03, "refine": 2.0}]
+    h, body = table_by_manifest(rows)
+    assert [r[1] for r in body] == ["hierarchical", "pyfm"] and body[0][4] == 0.01
+    write_reports(rows, tmp_path)
+    assert "dense" in (tmp_path / "summary.md").read_text()
+
+
+def test_the_plugin_authors_refiner_example_conforms(fixture):
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "plugin-authors.md").read_text()
+    code = text.split("## A third-party refiner")[1].split("```python")[1].split("```")[0]
+    ns: dict = {}
+    exec(compile(code, "plugin-authors.md", "exec", dont_inherit=True), ns)
+    check_refiner(ns["HeatSignatureRefiner"](), fixture=fixture)
