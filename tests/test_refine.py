@@ -283,3 +283,23 @@ def test_the_plugin_authors_refiner_example_conforms(fixture):
     ns: dict = {}
     exec(compile(code, "plugin-authors.md", "exec", dont_inherit=True), ns)
     check_refiner(ns["HeatSignatureRefiner"](), fixture=fixture)
+
+
+def test_bench_runs_ours_and_pyfm_side_by_side(tmp_path):
+    pytest.importorskip("pyFM")
+    from hiercorr.bench import run_bench
+    from hiercorr.demo import demo_pair_files
+
+    files = demo_pair_files(tmp_path, resolution=800)
+    manifest = tmp_path / "demo.json"
+    manifest.write_text(json.dumps({
+        "name": "demo", "shapes": {"s": {"mesh": files["source"].name}, "t": {"mesh": files["target"].name}},
+        "pairs": [{"source": "s", "target": "t", "ground_truth": files["ground_truth"].name,
+                   "transformation": "isometry"}]}))
+    out = run_bench([str(manifest)], tmp_path / "out", methods=["hierarchical", "pyfm"])
+    rows = {r["method"]: r for r in map(json.loads, (out / "results.jsonl").read_text().splitlines())}
+    assert rows["hierarchical"]["status"] == "ok" and rows["pyfm"]["status"] == "ok"
+    for r in rows.values():
+        assert 0.0 <= r["dense_error_normalised"] < 1.0 and r["dense_n_evaluated"] == 500
+    assert rows["pyfm"]["peer_timings"]["zoomout"] > 0
+    assert "pyfm" in (out / "summary.md").read_text()
