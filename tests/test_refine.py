@@ -167,7 +167,11 @@ def test_dense_map_covers_every_original_source_vertex(matched):
     assert d.min() >= 0 and d.max() < b.original.n_vertices
     c = dense.correspondences
     assert np.array_equal(c.target, d[c.source])  # the sparse pairs re-read from the dense map
-    assert np.array_equal(dense.seed.source, sparse.correspondences.source)
+    kp = dense.keypoint_pairs  # the seed is the matcher's pairs (the matcher itself may vary
+    # from run to run under its solver time limit, so compare within one result)
+    assert np.array_equal(dense.seed.source, a.keypoint_vertices_original[kp[:, 0]])
+    assert np.array_equal(dense.seed.target, b.keypoint_vertices_original[kp[:, 1]])
+    assert np.array_equal(c.source, dense.seed.source)
     assert "refine" in dense.timings
     assert sparse.dense is None and sparse.seed is None
 
