@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hiercorr import MatchResult, PreparedShape, __version__
-from hiercorr.errors import PreparedShapeError, TooFewKeypointsError
+from hiercorr.errors import OutputExistsError, PreparedShapeError, TooFewKeypointsError
 from hiercorr.pipeline import Pipeline
 
 FAST = {"preprocess": {"target_vertices": 3000}, "spectrum": {"n_eigenpairs": 40},
@@ -127,3 +127,22 @@ def test_cache_reuses_and_rebuilds(demo, tmp_path, monkeypatch):
 def test_too_few_keypoints_is_a_clear_error(demo):
     with pytest.raises(TooFewKeypointsError, match="at least 4"):
         Pipeline({**FAST, "keypoints": {"n_points": 3}}).prepare(demo.target)
+
+
+def test_result_saves_as_csv_and_json_from_python(demo, tmp_path):
+    from hiercorr.evaluation import evaluate
+    from hiercorr.resultio import read_result
+
+    result = Pipeline({**FAST, "refine": "none"}).match(demo.source, demo.target)
+    csv_path = result.save(tmp_path / "pairs.csv")
+    src, tgt = read_result(csv_path)
+    np.testing.assert_array_equal(src, result.correspondences.source)
+    np.testing.assert_array_equal(tgt, result.correspondences.target)
+    report = evaluate(demo.target, src, tgt, demo.ground_truth, target_symmetry=demo.symmetry)
+    doc = json.loads(result.save(tmp_path / "all.json", report=report).read_text())
+    assert doc["error"] == report.to_dict() and len(doc["correspondences"]) == len(result)
+    assert report.describe().startswith("geodesic error (Eq. 14)")
+    with pytest.raises(OutputExistsError):
+        result.save(csv_path)
+    with pytest.raises(ValueError, match=".csv or .json"):
+        result.save(tmp_path / "pairs.txt")

@@ -178,10 +178,10 @@ def reference(demo):
 
 
 def _csv(result) -> bytes:
-    from hiercorr.cli.commands import _correspondence_rows
+    from hiercorr.resultio import correspondence_rows
 
     buf = io.StringIO()
-    for r in _correspondence_rows(result):
+    for r in correspondence_rows(result):
         buf.write(f"{r['source_vertex']},{r['target_vertex']},{r['level']},{r['cost']!r}\n")
     return buf.getvalue().encode()
 

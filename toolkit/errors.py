@@ -28,6 +28,10 @@ __all__ = [
     "ManifestError",
     "ConformanceError",
     "UsageError",
+    "RefinementError",
+    "FunctionalMapError",
+    "SpectralDistanceError",
+    "PeerUnavailableError",
     "HiercorrWarning",
 ]
 
@@ -111,6 +115,23 @@ class ConformanceError(HiercorrError, AssertionError):
 
 class UsageError(HiercorrError, ValueError):
     """Bad command-line usage found after parsing (exit status 2)."""
+
+
+class RefinementError(HiercorrError, ValueError):
+    """A refiner cannot build a dense map from what it was given (no seed pairs, spectra too
+    small, a map of the wrong length)."""
+
+
+class FunctionalMapError(HiercorrError, ValueError):
+    """Inputs of a functional-map computation that do not fit together (shapes, sizes, seeds)."""
+
+
+class SpectralDistanceError(HiercorrError, ValueError):
+    """Bad input to a spectral distance (shapes, kind, time, too few eigenpairs)."""
+
+
+class PeerUnavailableError(HiercorrError, ImportError):
+    """A comparator's package is not installed."""
 
 
 class HiercorrWarning(UserWarning):

@@ -73,6 +73,11 @@ def hiercorr_register_executors(register: Register) -> None:
     ...
 
 
+@hookspec
+def hiercorr_register_refiners(register: Register) -> None:
+    ...
+
+
 @dataclass(frozen=True)
 class PluginKind:
     """One plugin kind: the hook that registers it and the protocol its instances follow.
@@ -111,6 +116,7 @@ KINDS: dict[str, PluginKind] = {k.name: k for k in (
     PluginKind("iqp_solver", "hiercorr_register_iqp_solvers", protocols.IQPSolver, "solve"),
     PluginKind("matcher", "hiercorr_register_matchers", protocols.Matcher, "match"),
     PluginKind("executor", "hiercorr_register_executors", protocols.Executor, "map_unordered"),
+    PluginKind("refiner", "hiercorr_register_refiners", protocols.Refiner, "refine"),
 )}
 """Every plugin kind: the single source of the plugin contract. The hookspecs above, the
 registry, the config's stages, the plugin reference and the conformance checks all read it."""

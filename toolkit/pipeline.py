@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import time
@@ -339,11 +340,16 @@ class Pipeline:
         for w in warnings:  # the matcher logged its own as they happened
             log.warning("%s", w)
         warnings += list(found.warnings)
+        with _timed(timings, "refine"):  # seeded by the pairs kept (after the partial filter)
+            dense = self._refine(a, b, found if pairs is found.pairs else dataclasses.replace(found, pairs=pairs))
+        seed = None
+        if dense is not None:  # the sparse pairs re-read from the dense map
+            seed, corr = corr, Correspondences(src, dense[src], pairs.level, pairs.cost)
         return MatchResult(
             correspondences=corr,
             keypoint_pairs=np.column_stack([pairs.source, pairs.target]),
             timings=timings, warnings=tuple(warnings), config=self.config,
-            plugin_versions=self.plugin_versions,
+            plugin_versions=self.plugin_versions, dense=dense, seed=seed,
             unmatched=a.keypoint_vertices_original[unmatched],
             unmatched_reasons=reasons if reasons is not None else ("not_assigned",) * unmatched.size,
         )
@@ -369,3 +375,19 @@ class Pipeline:
                 cost[n] = float(cdist(a.point_descriptors.values[s:s + 1], b.point_descriptors.values[t:t + 1])[0, 0])
         out = Correspondences(pm.pairs[:, 0], pm.pairs[:, 1], level, cost)
         return out, pm.unmatched, pm.reasons
+
+    def _refine(self, a: PreparedShape, b: PreparedShape, found: Any) -> "np.ndarray | None":
+        """The refiner's working-mesh map, carried to the original meshes (or None)."""
+        from .errors import RefinementError
+
+        work = self._plugins["refine"].refine(a, b, found)
+        if work is None:
+            return None
+        work = np.asarray(work)
+        n_a, n_b = a.mesh.n_vertices, b.mesh.n_vertices
+        if work.shape != (n_a,) or work.dtype.kind not in "iu" or (work.size and (work.min() < 0 or work.max() >= n_b)):
+            raise RefinementError(
+                f"refiner {self.config['refine']['use']!r} must return ({n_a},) integer target "
+                f"vertices in [0, {n_b - 1}], got {work.dtype} {work.shape}"
+            )
+        return b.to_original[work[a.from_original]]

@@ -183,6 +183,12 @@ class MatchResult:
         Source keypoints (vertex ids of the original source mesh) left without a pair.
     unmatched_reasons : tuple of str
         Why, one per entry of ``unmatched`` (:data:`hiercorr.partial.UNMATCHED_REASONS`).
+    dense : (n_source_original,) int64 or None
+        The dense map of the refiner: the target vertex (original mesh) of every vertex of the
+        source's original mesh; None when the refiner is ``none``. When it is set,
+        ``correspondences.target`` is re-read from it (each source keypoint's image).
+    seed : Correspondences or None
+        The matcher's pairs before they were re-read from the dense map (None without one).
     """
 
     correspondences: Correspondences
@@ -193,6 +199,8 @@ class MatchResult:
     plugin_versions: Mapping[str, str] = field(default_factory=dict)
     unmatched: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     unmatched_reasons: tuple[str, ...] = ()
+    dense: NDArray[np.int64] | None = None
+    seed: Correspondences | None = None
 
     def __post_init__(self) -> None:
         kp = np.asarray(self.keypoint_pairs, dtype=np.int64).reshape(-1, 2)
@@ -204,6 +212,11 @@ class MatchResult:
                 f"unmatched_reasons must give one reason per unmatched keypoint ({self.unmatched.size}), "
                 f"got {len(self.unmatched_reasons)}"
             )
+        if self.dense is not None:
+            d = np.asarray(self.dense)
+            if d.ndim != 1 or (d.size and d.dtype.kind not in "iu") or (d.size and d.min() < 0):
+                raise InvalidInputError(f"dense must be a 1-d array of vertex indices >= 0, got {d.dtype} {d.shape}")
+            set_frozen(self, "dense", readonly(d, np.int64))
         set_frozen(self, "timings", dict(self.timings))
         set_frozen(self, "warnings", tuple(self.warnings))
         set_frozen(self, "plugin_versions", dict(self.plugin_versions))
@@ -211,10 +224,25 @@ class MatchResult:
     def __len__(self) -> int:
         return len(self.correspondences)
 
+    def save(self, path: Any, *, force: bool = False, report: Any = None, dense_report: Any = None) -> Any:
+        """Write the result as CSV (the correspondences) or JSON (everything: pairs, timings,
+        config, plugin versions, unmatched keypoints, the dense map, and the Eq. 14 figures of
+        ``report`` / ``dense_report`` when given); see :func:`hiercorr.resultio.save_result`.
+
+        Returns
+        -------
+        Path
+            The file written.
+        """
+        from .resultio import save_result
+
+        return save_result(self, path, force=force, report=report, dense_report=dense_report)
+
     def plot(self, source: Any, target: Any, path: Any, *, errors: Any = None, html: Any = None,
              force: bool = False, **kwargs: Any) -> Any:
-        """Draw the correspondences on the two original meshes (see
-        :func:`hiercorr.viz.plotting.render_match`).
+        """Draw the result on the two original meshes: a dense map as a colour transferred
+        from target to source (:func:`hiercorr.viz.plotting.render_dense`), else (or when
+        ``errors`` are given) the correspondences (:func:`hiercorr.viz.plotting.render_match`).
 
         Parameters
         ----------
@@ -239,6 +267,15 @@ class MatchResult:
         a = getattr(source, "original", source)
         b = getattr(target, "original", target)
         c = self.correspondences
+        if self.dense is not None and errors is None and not kwargs:
+            from hiercorr.viz.plotting import render_dense
+
+            out = render_dense(a, b, self.dense, path, force=force)
+            if html is not None:
+                from hiercorr.viz.htmlview import dense_html
+
+                dense_html(a, b, self.dense, html, force=force)
+            return out
         out = render_match(a, b, c.source, c.target, path, errors=errors, force=force, **kwargs)
         if html is not None:
             from hiercorr.viz.htmlview import match_html

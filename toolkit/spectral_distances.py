@@ -22,16 +22,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import HiercorrError
+from .errors import SpectralDistanceError
 
 __all__ = ["SpectralDistanceError", "SPECTRAL_KINDS", "spectral_weights", "spectral_embedding",
            "spectral_distances"]
 
 SPECTRAL_KINDS: tuple[str, ...] = ("biharmonic", "commute_time", "diffusion")
 
-
-class SpectralDistanceError(HiercorrError, ValueError):
-    """Bad input to a spectral distance (shapes, kind, time, too few eigenpairs)."""
 
 
 def spectral_weights(eigenvalues: ArrayLike, kind: str, t: float = 0.0) -> NDArray[np.float64]:

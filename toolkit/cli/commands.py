@@ -7,18 +7,15 @@ internal error (a bug: the message asks for a report; ``--verbose`` shows the tr
 from __future__ import annotations
 
 import argparse
-import csv
-import io
-import json
 import logging
 import sys
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Callable, Sequence
 
-import numpy as np
 
 from hiercorr import __version__
 from hiercorr.errors import HiercorrError, UsageError
+from hiercorr.resultio import describe_report, read_result
 
 __all__ = ["main", "build_parser"]
 
@@ -93,74 +90,14 @@ def cmd_prepare(args: argparse.Namespace) -> int:
     return 0
 
 
-def _correspondence_rows(result) -> list[dict[str, Any]]:
-    c = result.correspondences
-    return [
-        {"source_vertex": int(s), "target_vertex": int(t), "level": int(lv), "cost": float(co)}
-        for s, t, lv, co in zip(c.source, c.target, c.level, c.cost)
-    ]
+def _evaluate_dense(args, result, target):
+    """Eq. 14 of the dense map on the seeded sample of :func:`hiercorr.evaluation.dense_sample`."""
+    from hiercorr.evaluation import evaluate_dense
+    from hiercorr.mapfiles import read_vertex_map
 
-
-def write_result(result, path: Path, *, force: bool, report=None) -> Path:
-    """Write a MatchResult as CSV (one row a pair) or JSON (with timings and config)."""
-    from hiercorr.fileio import atomic_write_text
-
-    rows = _correspondence_rows(result)
-    if path.suffix.lower() == ".csv":
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=["source_vertex", "target_vertex", "level", "cost"])
-        writer.writeheader()
-        writer.writerows(rows)
-        return atomic_write_text(path, buf.getvalue(), force=force)
-    if path.suffix.lower() == ".json":
-        doc = {
-            "hiercorr_version": __version__, "correspondences": rows,
-            "timings": result.timings, "warnings": list(result.warnings),
-            "config": result.config, "plugin_versions": result.plugin_versions,
-            "unmatched": [{"source_vertex": int(v), "reason": r}
-                          for v, r in zip(result.unmatched, result.unmatched_reasons)],
-        }
-        if report is not None:
-            doc["error"] = report_dict(report)
-        return atomic_write_text(path, json.dumps(doc, indent=1, default=float), force=force)
-    raise UsageError(f"the output must end in .csv or .json, got {path.name!r}")
-
-
-def report_dict(report) -> dict[str, Any]:
-    """The figures of an :class:`~hiercorr.evaluation.ErrorReport` as plain data."""
-    return {
-        "mean_error": report.mean_error, "mean_error_normalized": report.mean_error_normalized,
-        "M": report.n_pairs, "n_evaluated": report.n_evaluated, "symmetric_flip": report.flipped,
-        "errors": [None if e != e else float(e) for e in report.errors],
-    }
-
-
-def describe_report(report) -> str:
-    """One line: the Eq. 14 error in mesh units and normalised, with M."""
-    flip = " (symmetric flip taken)" if report.flipped else ""
-    return (f"geodesic error (Eq. 14): {report.mean_error:.4g} mesh units, "
-            f"{report.mean_error_normalized:.4f} x sqrt(area); M = {report.n_pairs}, "
-            f"{report.n_evaluated} with known ground truth{flip}")
-
-
-def read_result(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read (source vertices, target vertices) from a CSV or JSON written by ``match``."""
-    from hiercorr.errors import MeshIOError
-
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise MeshIOError(f"cannot read {path}: {exc.strerror or exc}") from None
-    try:
-        if path.suffix.lower() == ".json":
-            rows = json.loads(text)["correspondences"]
-        else:
-            rows = list(csv.DictReader(io.StringIO(text)))
-        src = np.array([int(r["source_vertex"]) for r in rows], dtype=np.int64)
-        tgt = np.array([int(r["target_vertex"]) for r in rows], dtype=np.int64)
-    except (KeyError, ValueError, TypeError, json.JSONDecodeError) as exc:
-        raise UsageError(f"{path} is not a result written by 'hiercorr match': {exc}") from None
-    return src, tgt
+    truth = read_vertex_map(args.ground_truth)
+    sym = read_vertex_map(args.symmetry) if args.symmetry else None
+    return evaluate_dense(target.original, result.dense, truth, target_symmetry=sym)
 
 
 def _evaluate(args, result, target):
@@ -177,7 +114,7 @@ def _evaluate(args, result, target):
 def cmd_match(args: argparse.Namespace) -> int:
     from hiercorr.fileio import check_writable
 
-    outputs = [Path(p) for p in (args.output, args.plot, args.html) if p]
+    outputs = [Path(p) for p in (args.output, args.plot, args.html, args.dense) if p]
     for p in outputs:
         check_writable(p, args.force)
     if args.output and Path(args.output).suffix.lower() not in (".csv", ".json"):
@@ -185,20 +122,36 @@ def cmd_match(args: argparse.Namespace) -> int:
     pipe = _pipeline(args)
     a, b = pipe.prepare(args.source), pipe.prepare(args.target)
     result = pipe.match(a, b)
+    if args.dense and result.dense is None:
+        raise UsageError(f"--dense needs a dense map, but the refiner {result.config['refine']['use']!r} "
+                          "gives none; use [refine] use = \"fmap\"")
     report = _evaluate(args, result, b) if args.ground_truth else None
+    dense_report = _evaluate_dense(args, result, b) if args.ground_truth and result.dense is not None else None
     t = result.timings
     _say(f"{len(result)} correspondences; matching {t.get('matching', 0):.3f} s "
-         f"(prepare {t.get('prepare_source', 0):.2f} s + {t.get('prepare_target', 0):.2f} s)")
+         f"(prepare {t.get('prepare_source', 0):.2f} s + {t.get('prepare_target', 0):.2f} s)"
+         + (f"; dense map of {result.dense.size} vertices, refine {t.get('refine', 0):.2f} s"
+            if result.dense is not None else ""))
     if result.unmatched.size and result.config.get("partial", {}).get("enabled"):
         from collections import Counter
 
         why = ", ".join(f"{n} {r}" for r, n in sorted(Counter(result.unmatched_reasons).items()))
-        _out(f"{result.unmatched.size} source keypoints left unmatched ({why})")
+        _say(f"{result.unmatched.size} source keypoints left unmatched ({why})")
     if report is not None:
         _say(describe_report(report))
+    if dense_report is not None:
+        _say(f"dense map, on {dense_report.n_pairs} sampled source vertices (seed 0): "
+             + describe_report(dense_report).split(": ", 1)[1].split("; M =")[0])
     if args.output:
-        write_result(result, Path(args.output), force=args.force, report=report)
+        result.save(args.output, force=args.force, report=report, dense_report=dense_report)
         _say(f"wrote {args.output}")
+    if args.dense:
+        from hiercorr.mapfiles import write_vertex_map
+
+        write_vertex_map(result.dense, args.dense, force=args.force,
+                         header=f"hiercorr {__version__} dense map: line i = target vertex of source vertex i\n"
+                                f"source {args.source}\ntarget {args.target}")
+        _say(f"wrote {args.dense}")
     if args.plot or args.html:
         _draw(args, a, b, result, report)
     return 0
@@ -207,6 +160,18 @@ def cmd_match(args: argparse.Namespace) -> int:
 def _draw(args, a, b, result, report) -> None:
     c = result.correspondences
     errors = report.errors if report is not None else None
+    if result.dense is not None and errors is None:  # the dense map as a colour transfer
+        if args.plot:
+            from hiercorr.viz.plotting import render_dense
+
+            render_dense(a.original, b.original, result.dense, args.plot, force=args.force)
+            _say(f"wrote {args.plot}")
+        if args.html:
+            from hiercorr.viz.htmlview import dense_html
+
+            dense_html(a.original, b.original, result.dense, args.html, force=args.force)
+            _say(f"wrote {args.html}")
+        return
     if args.plot:
         from hiercorr.viz.plotting import render_match
 
@@ -396,6 +361,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--symmetry", metavar="MAP", help="left/right symmetry map of the target")
     sp.add_argument("--plot", metavar="PIC.png", help="also draw the correspondences")
     sp.add_argument("--html", metavar="VIEW.html", help="also write an interactive view")
+    sp.add_argument("--dense", metavar="MAP.txt",
+                    help="write the dense map: line i = target vertex of source vertex i (0-based)")
     sp.add_argument("--force", action="store_true", help="overwrite existing outputs")
     config_opt(sp)
 
