@@ -49,7 +49,7 @@ def test_presets_and_files_resolve(tmp_path):
     assert resolve_methods([str(toml)], None)["mine"]["solver"] == {"use": "exact"}
     with pytest.raises(ConfigError, match="unknown method"):
         resolve_methods(["fastest"], None)
-    assert set(METHOD_PRESETS) == {"hierarchical", "flat", "game", "lap", "robust"}  # robust: issue 15
+    assert set(METHOD_PRESETS) == {"hierarchical", "flat", "game", "lap", "robust", "sparse", "tree_lap", "paper"}
 
 
 def test_merge_drops_parameters_of_a_replaced_plugin():

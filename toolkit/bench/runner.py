@@ -25,11 +25,20 @@ METHOD_PRESETS: dict[str, dict[str, Any]] = {
     "game": {"matching": {"use": "flat"}, "solver": {"use": "game"}},
     "lap": {"matching": {"use": "flat"}, "solver": {"use": "lap"}},
     "robust": {"partial": {"enabled": True}},  # issue 15: hiercorr.partial.ROBUST_PRESET
+    "sparse": {"refine": {"use": "none"}},
+    "tree_lap": {"refine": {"use": "none"}, "solver": {"use": "lap"}},
+    "paper": {"refine": {"use": "none"},
+              "matching": {"anchor_weight": 0.0, "leaf_scope": 0, "orientation_weight": 0.0, "consistency": False},
+              "clustering": {"min_cluster_size": 10}},
 }
 """Methods compared side by side: the paper's method; one flat IQP over all keypoints; the
 game-theoretic comparator (Rodola et al. 2012) over all keypoints; linear assignment on the
 descriptor costs alone (an ablation); ``robust``: the paper's method followed by the consistency
-filter of :mod:`hiercorr.partial` (partial shapes, glued contacts; ``--partial`` in the CLI)."""
+filter of :mod:`hiercorr.partial` (partial shapes, glued contacts; ``--partial`` in the CLI);
+``sparse``: the default without the dense refinement (the matcher's own pairs); ``tree_lap``: the
+same trees with every IQP solved by linear assignment (the quadratic terms ignored: the ablation
+that shows what the IQP buys); ``paper``: the paper's method as printed (no guidance from the
+levels above, no orientation, no consistency step, clusters of at least 10, no refinement)."""
 
 
 def merge_config(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
