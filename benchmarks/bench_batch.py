@@ -17,8 +17,8 @@ from _common import baseline_seconds, table
 
 from hiercorr.bench.batch import PairTask, pairs_of_folder, run_pairs, task_key
 from hiercorr.bench.demo import demo_pair
-from hiercorr.meshfiles import write_mesh
 from hiercorr.bench.perturb import perturb
+from hiercorr.meshfiles import write_mesh
 from hiercorr.registry import make_registry
 
 CONFIG: dict = {}  # the default pipeline

@@ -22,9 +22,9 @@ from _common import DATA, table
 from scipy.spatial import cKDTree
 
 from hiercorr.meshfiles import read_mesh
-from hiercorr.preprocess import VertexMap, simplify_mesh
 from hiercorr.pipeline import _unit_area
 from hiercorr.plugins.spectral_descriptors import HeatKernelSignature, WaveKernelSignature
+from hiercorr.preprocess import VertexMap, simplify_mesh
 from hiercorr.results import Spectrum
 from hiercorr.spectral import eigenpairs
 

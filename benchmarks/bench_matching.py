@@ -26,8 +26,8 @@ import numpy as np
 from _common import DATA, baseline_seconds, table
 
 from hiercorr.evaluation import evaluate
-from hiercorr.meshfiles import read_mesh
 from hiercorr.mapfiles import read_vertex_map
+from hiercorr.meshfiles import read_mesh
 from hiercorr.pipeline import Pipeline
 
 METHODS = {

@@ -20,8 +20,8 @@ from _common import DATA
 from hiercorr import Pipeline
 from hiercorr.consistency import ConsistencyParams, refine_pairs
 from hiercorr.evaluation import evaluate
-from hiercorr.matching import descriptor_scale
 from hiercorr.mapfiles import read_vertex_map
+from hiercorr.matching import descriptor_scale
 
 CALIBRATION = ["wolf1:wolf0", "wolf2:wolf0", "cat1:cat0", "cat2:cat0"]
 VALIDATION = ["centaur1:centaur0", "centaur2:centaur0", "dog1:dog0", "horse5:horse0", "horse7:horse0",

@@ -22,8 +22,8 @@ from _common import DATA
 from hiercorr import Pipeline
 from hiercorr.decomposition import build_tree
 from hiercorr.evaluation import evaluate
-from hiercorr.matching import MatchWeights, match_flat, match_trees
 from hiercorr.mapfiles import read_vertex_map
+from hiercorr.matching import MatchWeights, match_flat, match_trees
 from hiercorr.registry import make_registry
 
 CALIBRATION = [("wolf1", "wolf0"), ("wolf2", "wolf0"), ("cat1", "cat0")]

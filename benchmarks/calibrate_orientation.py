@@ -17,10 +17,10 @@ import numpy as np
 from _common import DATA
 
 from hiercorr import Pipeline
+from hiercorr.bench.perturb import perturb
 from hiercorr.mesh import Mesh
 from hiercorr.meshfiles import read_mesh
 from hiercorr.orientation import keypoint_frames, triple_orientation
-from hiercorr.bench.perturb import perturb
 
 
 def _frames(pipe: Pipeline, mesh: Mesh, kp: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from hiercorr import Pipeline
-from hiercorr.evaluation import evaluate, evaluate_dense
 from hiercorr.bench.manifest import load_manifest, pair_ground_truth
+from hiercorr.evaluation import evaluate, evaluate_dense
 from hiercorr.registry import make_registry
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "benchmarks"

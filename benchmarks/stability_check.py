@@ -19,8 +19,8 @@ from _common import DATA
 
 from hiercorr import Pipeline
 from hiercorr.evaluation import evaluate
-from hiercorr.meshfiles import read_mesh
 from hiercorr.mapfiles import read_vertex_map
+from hiercorr.meshfiles import read_mesh
 
 
 def _moved_copy(path: Path, folder: Path) -> Path:

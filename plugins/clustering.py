@@ -18,17 +18,18 @@ into that matrix. Keypoints in no cluster are dropped from the level.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, ClassVar
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hiercorr.errors import InvalidInputError
 from hiercorr.decomposition import cluster_medoid as medoid  # Eq. 6, one implementation in the core
-from hiercorr.validation import check_distance_matrix
+from hiercorr.errors import InvalidInputError
 from hiercorr.hookspecs import Register, hookimpl
 from hiercorr.params import check_bool, check_choice, check_float, check_int
+from hiercorr.validation import check_distance_matrix
 
 __all__ = [
     "AdaptiveMedoid",

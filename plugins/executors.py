@@ -8,9 +8,10 @@ cluster must be on a file system every worker sees.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from typing import Any, Callable, ClassVar, Iterator, Sequence
+from typing import Any, ClassVar
 
 from hiercorr.errors import PluginError
 from hiercorr.hookspecs import hookimpl

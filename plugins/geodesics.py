@@ -23,8 +23,9 @@ eigenpairs it has already prepared (no second eigensolve); called without it, it
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -32,12 +33,12 @@ import scipy.sparse.csgraph as csgraph
 from numpy.typing import ArrayLike, NDArray
 
 from hiercorr.errors import ConfigError, InvalidMeshError, InvalidSourcesError, PluginError
-from hiercorr.validation import check_vertex_indices
 from hiercorr.hookspecs import hookimpl
 from hiercorr.mesh import Mesh
 from hiercorr.params import check_bool, check_choice, check_float, check_int
 from hiercorr.results import Spectrum
 from hiercorr.spectral_distances import SPECTRAL_KINDS, spectral_distances
+from hiercorr.validation import check_vertex_indices
 
 __all__ = [
     "check_sources",

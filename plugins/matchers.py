@@ -226,7 +226,7 @@ class FlatMatcher:
 
 
 @hookimpl
-def hiercorr_register_matchers(register) -> None:  # type: ignore[no-untyped-def]
+def hiercorr_register_matchers(register) -> None:
     """Register the built-in matchers."""
     register(HierarchicalMatcher)
     register(FlatMatcher)

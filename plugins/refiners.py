@@ -11,17 +11,24 @@ them: docs/paper-reading.md, "Issue 12".
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
-
-from hiercorr.errors import RefinementError
 from threadpoolctl import threadpool_limits
 
-from hiercorr.fmap import (candidate_lists, fit_functional_map, grid_sample, landmark_coefficients,
-                           nearest_rows, sampled_pointwise_map, zoomout)
+from hiercorr.errors import RefinementError
+from hiercorr.fmap import (
+    candidate_lists,
+    fit_functional_map,
+    grid_sample,
+    landmark_coefficients,
+    nearest_rows,
+    sampled_pointwise_map,
+    zoomout,
+)
 from hiercorr.hookspecs import hookimpl
 from hiercorr.params import check_bool, check_float, check_int
 

@@ -31,9 +31,10 @@ import math
 import os
 import sys
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, ClassVar, Iterator
+from typing import Any, ClassVar
 
 import numpy as np
 import pulp
@@ -43,7 +44,6 @@ from hiercorr.errors import SolverError
 from hiercorr.hookspecs import hookimpl
 from hiercorr.iqp import IQPProblem, IQPSolution
 from hiercorr.params import check_choice, check_float, check_int
-
 from hiercorr.qap import (
     ENUMERATION_LIMIT,
     PairSpace,
@@ -87,7 +87,7 @@ def _quiet_stdout(quiet: bool) -> Iterator[None]:
         os.close(saved)
 
 
-class _WarmHiGHS(pulp.HiGHS):  # type: ignore[misc, valid-type]
+class _WarmHiGHS(pulp.HiGHS):
     """pulp.HiGHS that hands a start (variable name -> value) to ``Highs.setSolution`` and
     keeps the HiGHS banner off standard output unless ``msg``."""
 
@@ -187,17 +187,17 @@ def build_glover(space: PairSpace) -> tuple[pulp.LpProblem, dict[tuple[int, int]
     pairs = {int(k): (int(space.rows[k]), int(space.cols[k])) for k in usable}
     prob = pulp.LpProblem("iqp_glover", pulp.LpMinimize)
     x = {p: pulp.LpVariable(f"x_{p[0]}_{p[1]}", cat=pulp.LpBinary) for p in pairs.values()}
-    obj: list[tuple[pulp.LpVariable, float]] = [(x[pairs[k]], float(space.lin[k] + lower[k])) for k in usable]
+    obj: list[tuple[pulp.LpVariable, float]] = [(x[pairs[k]], float(space.lin[k] + lower[k])) for k in usable]  # type: ignore[index]  # numpy/matplotlib stubs are stricter than the code needs
     for k in usable:
-        i, j = pairs[k]
+        i, j = pairs[k]  # type: ignore[index]  # numpy/matplotlib stubs are stricter than the code needs
         if upper[k] - lower[k] <= 0.0:
             continue  # s_p(x) = L_p whenever x_p = 1: z_p = 0
         row = space.w[k]
-        terms = [(x[pairs[r]], -float(row[r])) for r in usable if row[r] > 0.0]
+        terms = [(x[pairs[r]], -float(row[r])) for r in usable if row[r] > 0.0]  # type: ignore[index]  # numpy/matplotlib stubs are stricter than the code needs
         z = pulp.LpVariable(f"z_{i}_{j}", lowBound=0.0)
         obj.append((z, 1.0))
         terms.append((z, 1.0))
-        terms.append((x[pairs[k]], -float(upper[k] - lower[k])))
+        terms.append((x[pairs[k]], -float(upper[k] - lower[k])))  # type: ignore[index]  # numpy/matplotlib stubs are stricter than the code needs
         prob += pulp.LpConstraint(pulp.LpAffineExpression(terms), pulp.LpConstraintGE, f"glover_{i}_{j}",
                                   -float(upper[k]))
     prob += pulp.LpAffineExpression(obj)
@@ -439,6 +439,6 @@ def _read_assignment(x: dict[tuple[int, int], pulp.LpVariable], n: int) -> NDArr
 
 
 @hookimpl
-def hiercorr_register_iqp_solvers(register) -> None:  # type: ignore[no-untyped-def]
+def hiercorr_register_iqp_solvers(register) -> None:
     """Register the PuLP solver."""
     register(PulpSolver)

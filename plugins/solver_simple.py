@@ -118,7 +118,7 @@ class LinearAssignmentSolver:
 
 
 @hookimpl
-def hiercorr_register_iqp_solvers(register) -> None:  # type: ignore[no-untyped-def]
+def hiercorr_register_iqp_solvers(register) -> None:
     """Register the exact and lap solvers."""
     register(ExactSolver)
     register(LinearAssignmentSolver)

@@ -24,11 +24,11 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hiercorr.validation import check_vertex_indices
 from hiercorr.errors import DescriptorInputError
 from hiercorr.hookspecs import Register, hookimpl
 from hiercorr.params import check_bool, check_float, check_int
 from hiercorr.results import Descriptors, Spectrum
+from hiercorr.validation import check_vertex_indices
 
 __all__ = [
     "DescriptorInputError",

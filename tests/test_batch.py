@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from hiercorr import Mesh
-from hiercorr.bench.batch import PairTask, RESULTS, pairs_from_file, pairs_of_folder, read_done, run_pairs, task_key
+from hiercorr.bench.batch import RESULTS, PairTask, pairs_from_file, pairs_of_folder, read_done, run_pairs, task_key
 from hiercorr.registry import make_registry
 
 # a generous time limit: every IQP is solved to proven optimality, so runs are reproducible

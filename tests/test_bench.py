@@ -7,9 +7,9 @@ import json
 
 import pytest
 
-from hiercorr.cli import commands as cli
 from hiercorr.bench.batch import RESULTS
 from hiercorr.bench.runner import METHOD_PRESETS, merge_config, resolve_methods, run_bench
+from hiercorr.cli import commands as cli
 from hiercorr.errors import ConfigError
 
 FAST = {"preprocess": {"target_vertices": 2500}, "spectrum": {"n_eigenpairs": 40},
@@ -19,8 +19,8 @@ FAST = {"preprocess": {"target_vertices": 2500}, "spectrum": {"n_eigenpairs": 40
 @pytest.fixture(scope="module")
 def manifest(tmp_path_factory):
     from hiercorr.bench.demo import demo_pair_files
-    from hiercorr.meshfiles import read_mesh, write_mesh
     from hiercorr.bench.perturb import perturb
+    from hiercorr.meshfiles import read_mesh, write_mesh
 
     root = tmp_path_factory.mktemp("tiny")
     files = demo_pair_files(root)

@@ -146,8 +146,8 @@ def test_perturb_writes_mesh_and_ground_truth(capsys, pair, tmp_path):
     assert code == 0, err
     gt = tmp_path / "noisy.gt.txt"
     assert out.exists() and gt.exists()
-    from hiercorr.meshfiles import read_mesh
     from hiercorr.mapfiles import read_vertex_map
+    from hiercorr.meshfiles import read_mesh
 
     mesh = read_mesh(out)
     assert read_vertex_map(gt).shape == (mesh.n_vertices,)

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hiercorr.config import (CORE_DEFAULTS, DEFAULT_PLUGINS, PLUGIN_STAGES, config_digest,
-                             resolve_config)
+from hiercorr.config import CORE_DEFAULTS, DEFAULT_PLUGINS, PLUGIN_STAGES, config_digest, resolve_config
 from hiercorr.errors import ConfigError, UnknownPluginError
 from hiercorr.registry import make_registry
 

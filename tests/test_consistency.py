@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from conftest import icosphere
 
-from hiercorr.consistency import (ConsistencyParams, consistent_seeds, pair_consensus, refine_pairs,
-                                  trusted_mask)
+from hiercorr.consistency import ConsistencyParams, consistent_seeds, pair_consensus, refine_pairs, trusted_mask
 from hiercorr.errors import SolverError
 from hiercorr.orientation import keypoint_frames
 

@@ -7,8 +7,8 @@ import pytest
 
 from hiercorr import ConfigError, OutputExistsError
 from hiercorr.bench.demo import demo_pair, demo_pair_files, figure_field, pose_vertices, skinning_weights
-from hiercorr.meshfiles import read_mesh
 from hiercorr.mapfiles import read_vertex_map
+from hiercorr.meshfiles import read_mesh
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,6 @@ from conftest import icosphere as icosphere_mesh
 
 from hiercorr.errors import ConfigError
 from hiercorr.mesh import Mesh
-from hiercorr.registry import BUILTIN_MODULES, make_registry
-from hiercorr.results import Descriptors, Spectrum
-from hiercorr.spectral import eigenpairs
 from hiercorr.plugins.spectral_descriptors import (
     DescriptorInputError,
     HeatKernelSignature,
@@ -26,6 +23,9 @@ from hiercorr.plugins.spectral_descriptors import (
     wave_kernel_signature,
     wks_energies,
 )
+from hiercorr.registry import BUILTIN_MODULES, make_registry
+from hiercorr.results import Descriptors, Spectrum
+from hiercorr.spectral import eigenpairs
 
 MODULE = "hiercorr.plugins.spectral_descriptors"
 PLUGINS = (HeatKernelSignature, WaveKernelSignature, ScaleInvariantHKS)

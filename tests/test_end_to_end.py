@@ -35,8 +35,8 @@ def pipeline():
 @pytest.mark.slow
 @pytest.mark.parametrize("setname,label", PAIRS)
 def test_pose_pairs_match_within_the_measured_bound(pipeline, setname, label):
-    from hiercorr.evaluation import evaluate
     from hiercorr.bench.manifest import load_manifest, pair_ground_truth
+    from hiercorr.evaluation import evaluate
     from hiercorr.meshfiles import read_mesh
 
     manifest = load_manifest(DATA / "benchmarks" / f"{setname}.json")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hiercorr.errors import InvalidMeshError
+from hiercorr.errors import ConfigError, InvalidMeshError
 from hiercorr.mesh import Mesh
 from hiercorr.plugins import geodesics
 from hiercorr.plugins.geodesics import (
@@ -15,7 +15,6 @@ from hiercorr.plugins.geodesics import (
     InvalidSourcesError,
     check_sources,
 )
-from hiercorr.errors import ConfigError
 
 SOLVERS = [FastMarchingGeodesics(), HeatGeodesics(), DijkstraGeodesics()]
 # Mean relative error measured on the 2,562-vertex icosphere with 20 sources:

@@ -13,8 +13,8 @@ import open3d as o3d
 import pytest
 
 from hiercorr.errors import HiercorrError, OutputExistsError
-from hiercorr.viz.htmlview import match_figure, match_html
 from hiercorr.mesh import Mesh
+from hiercorr.viz.htmlview import match_figure, match_html
 
 CHROMIUM = Path("/usr/bin/chromium")
 # Flags that make headless Chromium draw plotly's WebGL canvas on a machine without a GPU:

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import DATA, icosphere
+
 from hiercorr import ConfigError, OutputExistsError
 from hiercorr.bench.makebench import make_benchmark
-from hiercorr.meshfiles import read_mesh, write_mesh
 from hiercorr.mapfiles import read_vertex_map, write_vertex_map
+from hiercorr.meshfiles import read_mesh, write_mesh
 
 FAST = ("noise", "holes", "sampling", "scale")
 
@@ -155,7 +155,6 @@ def test_wolf_with_symmetry_and_poses(tmp_path: Path) -> None:
 
 def test_partial_shapes_only_when_named(ball: Path, tmp_path: Path) -> None:
     from hiercorr.bench.manifest import load_manifest, pair_ground_truth
-
     from hiercorr.bench.perturb import GENERATED_TRANSFORMATIONS  # make_benchmark's default set
 
     assert not any(t.startswith("partial") for t in GENERATED_TRANSFORMATIONS)

@@ -12,14 +12,36 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
-from hiercorr import (ConfigError, Mesh, DecompositionTree, Descriptors, IQPProblem, IQPSolution, Keypoints,
-                      PreparedShape, SolverError, Spectrum, TreeNode, make_registry)
-from hiercorr.matching import (MatchWeights, candidate_mask, descriptor_distances, descriptor_scale,
-                               internal_problem, leaf_problem, match_flat, match_trees, orientation_costs,
-                               pair_distortion, quadratic_weight, reference_pairs)
+from hiercorr import (
+    ConfigError,
+    DecompositionTree,
+    Descriptors,
+    IQPProblem,
+    IQPSolution,
+    Keypoints,
+    Mesh,
+    PreparedShape,
+    SolverError,
+    Spectrum,
+    TreeNode,
+    make_registry,
+)
+from hiercorr.matching import (
+    MatchWeights,
+    candidate_mask,
+    descriptor_distances,
+    descriptor_scale,
+    internal_problem,
+    leaf_problem,
+    match_flat,
+    match_trees,
+    orientation_costs,
+    pair_distortion,
+    quadratic_weight,
+    reference_pairs,
+)
 from hiercorr.protocols import Matcher
 from hiercorr.registry import BUILTIN_MODULES
-
 
 
 # -- a brute-force solver, independent of the solver plugins ------------------------------------

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from hiercorr import ConfigError, InvalidMeshError, Mesh, MeshIOError, OutputExistsError
-from hiercorr.meshfiles import SUPPORTED_EXTENSIONS, read_mesh, write_mesh
-from hiercorr.preprocess import VertexMap, clean_mesh, largest_component, SIMPLIFY_TOLERANCE, simplify_mesh
 from hiercorr.mapfiles import read_vertex_map, write_vertex_map
+from hiercorr.meshfiles import SUPPORTED_EXTENSIONS, read_mesh, write_mesh
+from hiercorr.preprocess import SIMPLIFY_TOLERANCE, VertexMap, clean_mesh, largest_component, simplify_mesh
 
 DATA = Path(os.environ.get("HIERCORR_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
 

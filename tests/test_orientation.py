@@ -8,8 +8,14 @@ from conftest import icosphere
 
 from hiercorr import Mesh
 from hiercorr.errors import OrientationError
-from hiercorr.orientation import (face_gradients, keypoint_frames, orientation_channels, outward_sign,
-                                  pair_orientation, triple_orientation)
+from hiercorr.orientation import (
+    face_gradients,
+    keypoint_frames,
+    orientation_channels,
+    outward_sign,
+    pair_orientation,
+    triple_orientation,
+)
 
 
 def _sphere_fields(v, kp):

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import icosphere
 from scipy.spatial.distance import cdist
 
-from conftest import icosphere
 from hiercorr import ConfigError, HiercorrError, Mesh, Pipeline
 from hiercorr.partial import (
     UNMATCHED_REASONS,
@@ -152,8 +152,8 @@ def test_cli_partial_flag_enables_the_filter() -> None:
 def test_cli_json_lists_unmatched_keypoints(tmp_path) -> None:
     import json
 
-    from hiercorr.cli import main
     from hiercorr.bench.demo import demo_pair_files
+    from hiercorr.cli import main
 
     files = demo_pair_files(tmp_path / "demo", resolution=3000)
     cfg = tmp_path / "c.toml"

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
-
 from conftest import DATA, icosphere
+
 from hiercorr import ConfigError, InvalidMeshError, Mesh
 from hiercorr.bench.perturb import (
     ALL_GENERATED,
@@ -23,7 +23,7 @@ from hiercorr.bench.perturb_ops import bridge_faces, degenerate_faces, graph_dis
 WOLF = DATA / "meshes" / "tosca" / "wolf0.off"
 
 
-@lru_cache(maxsize=None)
+@cache
 def _mesh(which: str) -> Mesh:
     if which == "sphere":
         return icosphere(3)
@@ -34,7 +34,7 @@ def _mesh(which: str) -> Mesh:
     return read_mesh(WOLF)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _perturbed(which: str, t: str, k: int, seed: int = 0) -> Perturbed:
     return perturb(_mesh(which), t, k, seed=seed)
 

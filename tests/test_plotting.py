@@ -12,6 +12,7 @@ import pytest
 
 from hiercorr.errors import ConfigError, HiercorrError, OutputExistsError
 from hiercorr.mesh import Mesh
+from hiercorr.tree import DecompositionTree, TreeNode
 from hiercorr.viz.plotting import (
     _front_faces,
     _visible,
@@ -21,7 +22,6 @@ from hiercorr.viz.plotting import (
     render_tree,
     view_frame,
 )
-from hiercorr.tree import DecompositionTree, TreeNode
 
 
 def data_dir() -> Path:

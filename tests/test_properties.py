@@ -15,9 +15,9 @@ from hypothesis.extra.numpy import arrays
 from hiercorr import Mesh
 from hiercorr.config import PLUGIN_STAGES, resolve_config
 from hiercorr.errors import HiercorrError
-from hiercorr.preprocess import clean_mesh, largest_component
 from hiercorr.meshfiles import read_mesh
 from hiercorr.pipeline import Pipeline
+from hiercorr.preprocess import clean_mesh, largest_component
 from hiercorr.registry import make_registry
 from hiercorr.repair import make_manifold
 

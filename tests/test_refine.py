@@ -14,8 +14,15 @@ from hiercorr import Pipeline
 from hiercorr.conformance import ConformanceError, check_refiner, refiner_fixture
 from hiercorr.errors import ConfigError, HiercorrError, RefinementError
 from hiercorr.evaluation import EvaluationError, dense_sample, evaluate_dense
-from hiercorr.fmap import (FunctionalMapError, candidate_lists, fit_functional_map, grid_sample,
-                           local_nearest_rows, nearest_rows, zoomout)
+from hiercorr.fmap import (
+    FunctionalMapError,
+    candidate_lists,
+    fit_functional_map,
+    grid_sample,
+    local_nearest_rows,
+    nearest_rows,
+    zoomout,
+)
 from hiercorr.registry import make_registry
 from hiercorr.results import Correspondences, MatchResult
 
@@ -234,8 +241,8 @@ def test_colour_transfer_pictures(matched, tmp_path):
 def test_cli_writes_the_dense_map(tmp_path, capsys):
     from hiercorr import cli
     from hiercorr.bench.demo import demo_pair_files
-    from hiercorr.meshfiles import read_mesh
     from hiercorr.mapfiles import read_vertex_map
+    from hiercorr.meshfiles import read_mesh
 
     files = demo_pair_files(tmp_path / "pair", resolution=800)
     src, tgt = str(files["source"]), str(files["target"])
@@ -293,8 +300,8 @@ def test_the_plugin_authors_refiner_example_conforms(fixture):
 
 def test_bench_runs_ours_and_pyfm_side_by_side(tmp_path):
     pytest.importorskip("pyFM")
-    from hiercorr.bench.runner import run_bench
     from hiercorr.bench.demo import demo_pair_files
+    from hiercorr.bench.runner import run_bench
 
     files = demo_pair_files(tmp_path, resolution=800)
     manifest = tmp_path / "demo.json"

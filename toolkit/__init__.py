@@ -7,6 +7,8 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
+from hiercorr.bench.demo import DemoPair, demo_pair
+
 from .errors import (
     ConfigError,
     ConformanceError,
@@ -36,13 +38,12 @@ from .errors import (
 )
 from .hookspecs import hookimpl
 from .iqp import IQPProblem, IQPSolution
-from hiercorr.bench.demo import DemoPair, demo_pair
-from .mesh import Mesh
-from .preprocess import VertexMap, clean_mesh, largest_component, simplify_mesh
-from .meshfiles import read_mesh, write_mesh
 from .mapfiles import read_vertex_map
+from .mesh import Mesh
+from .meshfiles import read_mesh, write_mesh
 from .pipeline import Pipeline
 from .prepared import PreparedShape
+from .preprocess import VertexMap, clean_mesh, largest_component, simplify_mesh
 from .registry import Registry, make_plugin_manager, make_registry
 from .results import Correspondences, Descriptors, KeypointMatches, Keypoints, MatchResult, Spectrum
 from .tree import DecompositionTree, TreeNode

@@ -15,7 +15,8 @@ from __future__ import annotations
 import inspect
 import itertools
 import math
-from typing import Any, Callable, Iterable
+from collections.abc import Callable, Iterable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -444,6 +445,7 @@ def refiner_fixture(resolution: int = 1500) -> tuple[Any, Any, NDArray[np.int64]
         The target working-mesh vertex nearest each source working vertex's true image.
     """
     from hiercorr.bench.demo import demo_pair
+
     from .pipeline import Pipeline
 
     pair = demo_pair(resolution=resolution)
@@ -518,7 +520,7 @@ def check_refiner(refiner: Any, *, fixture: tuple[Any, Any, NDArray[np.int64]] |
     good = _seed(a, b, truth, len(a.keypoints), wrong=False, seed=0)
     first = valid(refiner.refine(a, b, good), "correct seed")
     second = valid(refiner.refine(a, b, good), "correct seed, again")
-    if (first is None) != (second is None) or (first is not None and not np.array_equal(first, second)):
+    if (first is None) != (second is None) or (first is not None and not np.array_equal(first, second)):  # type: ignore[arg-type]  # numpy/matplotlib stubs are stricter than the code needs
         _fail(f"{label}.refine is not deterministic: two calls on the same input differ")
     if first is not None:
         err = float(np.linalg.norm(b.mesh.vertices[first] - b.mesh.vertices[truth], axis=1).mean())

@@ -20,8 +20,8 @@ import logging
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .validation import check_distance_matrix
 from .errors import InvalidInputError, TooFewKeypointsError
+from .validation import check_distance_matrix
 
 __all__ = [
     "keypoint_density",

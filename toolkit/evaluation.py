@@ -22,9 +22,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._arrays import readonly, set_frozen
-from .validation import check_vertex_indices
 from .errors import EvaluationError
 from .mesh import Mesh
+from .validation import check_vertex_indices
 
 __all__ = ["EvaluationError", "ErrorReport", "geodesic_errors", "evaluate", "evaluate_dense", "dense_sample",
            "DENSE_SAMPLE", "GeodesicMethod"]

@@ -297,7 +297,7 @@ def functional_map_from_pointwise(phi_a: NDArray[np.float64], phi_b_mapped: NDAr
         w = np.sqrt(np.asarray(weights, dtype=np.float64))[:, None]
         phi_a, phi_b_mapped = phi_a * w, phi_b_mapped * w
     sol, *_ = np.linalg.lstsq(phi_a, phi_b_mapped, rcond=None)
-    return sol
+    return sol  # type: ignore[return-value]  # numpy/matplotlib stubs are stricter than the code needs
 
 
 def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],

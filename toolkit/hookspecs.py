@@ -21,8 +21,8 @@ packages expose their hook module through the entry-point group ``hiercorr``.
 from __future__ import annotations
 
 import inspect
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import pluggy
 

@@ -22,9 +22,9 @@ import logging
 import os
 import tempfile
 import zlib
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray

@@ -8,9 +8,9 @@ import json
 import logging
 import os
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 from numpy.typing import NDArray
@@ -106,11 +106,11 @@ class PreparedShape:
             raise PreparedShapeError("directions and normals must be given together, got only one of them")
         if self.directions is not None:
             set_frozen(self, "directions", readonly(self.directions, np.float64))
-            set_frozen(self, "normals", readonly(self.normals, np.float64))
-            if self.directions.shape != (k, k, 3) or self.normals.shape != (k, 3):
+            set_frozen(self, "normals", readonly(self.normals, np.float64))  # type: ignore[arg-type]  # numpy/matplotlib stubs are stricter than the code needs
+            if self.directions.shape != (k, k, 3) or self.normals.shape != (k, 3):  # type: ignore[union-attr]  # numpy/matplotlib stubs are stricter than the code needs
                 raise PreparedShapeError(
                     f"directions must be ({k}, {k}, 3) and normals ({k}, 3), got "
-                    f"{self.directions.shape} and {self.normals.shape}"
+                    f"{self.directions.shape} and {self.normals.shape}"  # type: ignore[union-attr]  # numpy/matplotlib stubs are stricter than the code needs
                 )
 
     @property
@@ -167,7 +167,7 @@ class PreparedShape:
             arrays["directions"] = self.directions
             arrays["normals"] = self.normals
         buf = io.BytesIO()
-        np.savez_compressed(buf, **arrays)
+        np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]  # numpy/matplotlib stubs are stricter than the code needs
         return atomic_write_bytes(Path(path), buf.getvalue(), force=True)
 
     @classmethod

@@ -17,8 +17,8 @@ from scipy.spatial import cKDTree
 from ._arrays import readonly, set_frozen
 from .errors import InvalidMeshError
 from .mesh import Mesh
-from .params import check_int
 from .meshfiles import _make_mesh, _merge_duplicate_vertices, _o3d, _quiet_open3d
+from .params import check_int
 
 __all__ = [
     "SIMPLIFY_TOLERANCE",

@@ -12,10 +12,11 @@ import importlib
 import inspect
 import logging
 import os
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from importlib import metadata
 from types import ModuleType
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import pluggy
 

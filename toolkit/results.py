@@ -6,8 +6,9 @@ keypoints, ``n`` a number of vertices, ``M`` a number of correspondences.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray

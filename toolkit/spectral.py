@@ -164,7 +164,7 @@ def mass_matrix(vertices: ArrayLike, faces: ArrayLike) -> NDArray[np.float64]:
     v, f = _check_arrays(vertices, faces)
     p = v[f]
     area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)  # (m,)
-    return np.bincount(f.ravel(), weights=np.repeat(area / 3.0, 3), minlength=v.shape[0])
+    return np.bincount(f.ravel(), weights=np.repeat(area / 3.0, 3), minlength=v.shape[0])  # type: ignore[return-value]  # numpy/matplotlib stubs are stricter than the code needs
 
 
 def _fix_signs(phi: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -5,8 +5,9 @@ Building the tree (Algorithm 1) lives in :mod:`hiercorr.decomposition`.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray

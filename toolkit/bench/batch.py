@@ -13,9 +13,10 @@ import logging
 import os
 import time
 import traceback
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -131,8 +132,8 @@ def match_task(args: tuple[PairTask, dict[str, Any], str, bool]) -> dict[str, An
 
 
 def _score(task: PairTask, a, b, c) -> dict[str, Any]:
-    from hiercorr.evaluation import evaluate
     from hiercorr.bench.manifest import load_manifest, pair_ground_truth
+    from hiercorr.evaluation import evaluate
 
     mpath, index = task.truth  # type: ignore[misc]
     man = load_manifest(mpath)
@@ -148,8 +149,8 @@ def _score(task: PairTask, a, b, c) -> dict[str, Any]:
 
 def score_dense(task: PairTask, dense: Any) -> dict[str, Any]:
     """Eq. 14 of a dense map on the seeded sample of :func:`hiercorr.evaluation.dense_sample`."""
-    from hiercorr.evaluation import evaluate_dense
     from hiercorr.bench.manifest import load_manifest, pair_ground_truth
+    from hiercorr.evaluation import evaluate_dense
     from hiercorr.meshfiles import read_mesh
 
     mpath, index = task.truth  # type: ignore[misc]
@@ -184,8 +185,8 @@ def run_pairs(tasks: Sequence[PairTask], configs: Mapping[str, dict[str, Any]], 
     list of dict
         The rows of every task (finished earlier or now), in task order.
     """
-    from hiercorr.pipeline import Pipeline
     from hiercorr.bench.progress import Progress
+    from hiercorr.pipeline import Pipeline
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -26,11 +26,11 @@ from scipy.spatial.transform import Rotation
 from hiercorr._arrays import readonly, set_frozen
 from hiercorr.errors import InvalidMeshError
 from hiercorr.fileio import check_writable
-from hiercorr.mesh import Mesh
-from hiercorr.preprocess import clean_mesh, largest_component
-from hiercorr.meshfiles import write_mesh
 from hiercorr.mapfiles import write_vertex_map
+from hiercorr.mesh import Mesh
+from hiercorr.meshfiles import write_mesh
 from hiercorr.params import check_int
+from hiercorr.preprocess import clean_mesh, largest_component
 
 __all__ = ["DemoPair", "demo_pair", "demo_pair_files", "figure_field", "pose_vertices", "skinning_weights"]
 

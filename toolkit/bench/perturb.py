@@ -15,16 +15,13 @@ the levels are monotone by construction.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hiercorr._arrays import readonly, set_frozen
-from hiercorr.errors import ConfigError, InvalidMeshError
-from hiercorr.mesh import Mesh
-from hiercorr.params import check_choice, check_int
 from hiercorr.bench.perturb_ops import (
     apply_local_scale,
     area_quantile,
@@ -38,6 +35,9 @@ from hiercorr.bench.perturb_ops import (
     scale_about,
     visible_vertices,
 )
+from hiercorr.errors import ConfigError, InvalidMeshError
+from hiercorr.mesh import Mesh
+from hiercorr.params import check_choice, check_int
 
 __all__ = [
     "TRANSFORMATIONS",

@@ -390,10 +390,10 @@ def visible_vertices(mesh: Mesh, direction: NDArray[np.float64], tolerance: floa
 
     v = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(np.ascontiguousarray(mesh.faces, dtype=np.uint32)))
+    scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(np.ascontiguousarray(mesh.faces, dtype=np.uint32)))  # type: ignore[call-overload]  # numpy/matplotlib stubs are stricter than the code needs
     extent = float(np.linalg.norm(mesh.vertices.max(0) - mesh.vertices.min(0)))
     d = np.asarray(direction, dtype=np.float64)
     origins = mesh.vertices + 2.0 * extent * d[None, :]
     rays = np.hstack([origins, np.repeat(-d[None, :], mesh.n_vertices, axis=0)]).astype(np.float32)
-    hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+    hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)  # type: ignore[call-overload]  # numpy/matplotlib stubs are stricter than the code needs
     return np.abs(hit - 2.0 * extent) <= tolerance

@@ -9,9 +9,8 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
-
 
 from hiercorr import __version__
 from hiercorr.errors import HiercorrError, UsageError
@@ -192,8 +191,8 @@ def cmd_tree(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from hiercorr.meshfiles import read_mesh
     from hiercorr.mapfiles import read_vertex_map
+    from hiercorr.meshfiles import read_mesh
     from hiercorr.viz.plotting import render_match
 
     src, tgt = read_result(Path(args.result))
@@ -278,10 +277,10 @@ def cmd_match_many(args: argparse.Namespace) -> int:
 
 
 def cmd_perturb(args: argparse.Namespace) -> int:
-    from hiercorr.fileio import check_writable
-    from hiercorr.meshfiles import read_mesh, write_mesh
-    from hiercorr.mapfiles import write_vertex_map
     from hiercorr.bench.perturb import perturb
+    from hiercorr.fileio import check_writable
+    from hiercorr.mapfiles import write_vertex_map
+    from hiercorr.meshfiles import read_mesh, write_mesh
 
     out = Path(args.output)
     gt = Path(args.ground_truth_out) if args.ground_truth_out else out.with_suffix(".gt.txt")

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 __all__ = ["run_demo"]
 
@@ -41,12 +42,12 @@ def run_demo(out: Path, *, force: bool = False,
     OutputExistsError
         If an output exists and ``force`` is False (nothing is written then).
     """
-    from hiercorr.resultio import describe_report
     from hiercorr.bench.demo import demo_pair, demo_pair_files
     from hiercorr.evaluation import evaluate
     from hiercorr.fileio import check_writable
-    from hiercorr.viz.htmlview import match_html
     from hiercorr.pipeline import Pipeline
+    from hiercorr.resultio import describe_report
+    from hiercorr.viz.htmlview import match_html
     from hiercorr.viz.plotting import render_match
 
     out = Path(out)

@@ -89,7 +89,7 @@ def match_figure(source: Mesh, target: Mesh, source_vertices: ArrayLike, target_
         # lines: one trace, pairs separated by NaN gaps
         seg = np.full((m, 3, 3), np.nan)
         seg[:, 0], seg[:, 1] = ps, pt
-        seg = seg.reshape(-1, 3)
+        seg = seg.reshape(-1, 3)  # type: ignore[assignment]  # numpy/matplotlib stubs are stricter than the code needs
         if err is not None:
             hi = float(err.max()) if err.max() > 0 else 1.0
             marker = dict(size=5, color=err, colorscale="Viridis", cmin=0.0, cmax=hi,

@@ -30,18 +30,19 @@ from __future__ import annotations
 import io
 import logging
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hiercorr.validation import check_vertex_indices
 from hiercorr.errors import InvalidInputError
 from hiercorr.fileio import atomic_write_bytes, check_writable
 from hiercorr.mesh import Mesh
 from hiercorr.params import check_int
+from hiercorr.validation import check_vertex_indices
 
 if TYPE_CHECKING:  # only for the annotations: DecompositionTree.plot imports this module
     from hiercorr.tree import DecompositionTree
@@ -337,7 +338,7 @@ def _draw_surface(ax, vertices: NDArray[np.float64], faces: NDArray[np.int64],
     polys = vertices[faces[order]][:, :, :2]
     # no edges and no antialiasing: shared edges then tile exactly (antialiased fills show
     # hairline seams) and Agg draws 20k faces in ~0.6 s instead of ~1.2 s
-    ax.add_collection(PolyCollection(polys, facecolors=colors[order], edgecolors="none",
+    ax.add_collection(PolyCollection(polys, facecolors=colors[order], edgecolors="none",  # type: ignore[arg-type]  # numpy/matplotlib stubs are stricter than the code needs
                                      linewidths=0.0, antialiaseds=False, zorder=1),
                       autolim=False)  # limits are set by _frame_axes; autolim costs ~0.3 s
 
@@ -448,7 +449,7 @@ def render_match(source: Mesh, target: Mesh, source_vertices: ArrayLike, target_
         lw = float(np.clip(60.0 / np.sqrt(sv.size), 0.4, 1.2))
         line_colors = colors.copy()
         line_colors[:, 3] = 0.55
-        ax.add_collection(LineCollection(np.stack([ps[:, :2], pt[:, :2]], axis=1), colors=line_colors,
+        ax.add_collection(LineCollection(np.stack([ps[:, :2], pt[:, :2]], axis=1), colors=line_colors,  # type: ignore[arg-type]  # numpy/matplotlib stubs are stricter than the code needs
                                          linewidths=lw, zorder=2), autolim=False)
         marker = float(np.clip(1500.0 / sv.size, 6.0, 40.0))
         for p, vis in ((ps, vis_s), (pt, vis_t)):
