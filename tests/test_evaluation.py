@@ -41,8 +41,11 @@ def test_geodesic_errors_unknown_and_bad_input(sphere):
         geodesic_errors(sphere, [0, 642], [1, 2])
     with pytest.raises(EvaluationError, match="integer"):
         geodesic_errors(sphere, [0.5], [1])
-    with pytest.raises(EvaluationError, match="method"):
-        geodesic_errors(sphere, [0], [1], method="dijkstra")  # type: ignore[arg-type]
+    with pytest.raises(EvaluationError, match="geodesic solver plugin"):
+        geodesic_errors(sphere, [0], [1], method="nope")
+    # any geodesic-solver plugin evaluates (the same registry as the pipeline's)
+    fm, dj = (geodesic_errors(sphere, [0, 5], [300, 600], method=m) for m in ("fast_marching", "dijkstra"))
+    np.testing.assert_allclose(dj, fm, rtol=0.15)
 
 
 def test_perfect_matches_score_zero(sphere):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -31,7 +31,8 @@ __all__ = ["EvaluationError", "ErrorReport", "geodesic_errors", "evaluate", "eva
 
 log = logging.getLogger(__name__)
 
-GeodesicMethod = Literal["fast_marching", "heat"]
+GeodesicMethod = str
+"""The name of a geodesic-solver plugin (``"fast_marching"``, the paper's; ``"heat"``; ...)."""
 
 
 
@@ -39,11 +40,24 @@ def _as_indices(values: ArrayLike, name: str, upper: int, allow_unknown: bool = 
     return check_vertex_indices(values, upper, name, allow_unknown=allow_unknown, error=EvaluationError)
 
 
+CHUNK = 64
+"""Distance fields computed per call of the geodesic solver (memory: CHUNK x n floats)."""
+
+
+def _geodesic_solver(method: str) -> Any:
+    """The geodesic-solver plugin ``method`` (``fast_marching``, ``heat``, or any registered)."""
+    from .errors import UnknownPluginError
+    from .registry import make_registry
+
+    try:
+        return make_registry().create("geodesic_solver", method, {})
+    except UnknownPluginError as exc:
+        raise EvaluationError(f"method must name a geodesic solver plugin: {exc}") from None
+
+
 def _distance_rows(mesh: Mesh, sources: NDArray[np.int64], targets: list[NDArray[np.int64]],
                    method: GeodesicMethod) -> list[NDArray[np.float64]]:
     """For each k, d_g(sources[k], targets[i][k]) for every target list, one solve per source."""
-    import potpourri3d as pp3d
-
     out = [np.full(sources.size, np.nan) for _ in targets]
     if sources.size == 0:
         return out
@@ -55,25 +69,17 @@ def _distance_rows(mesh: Mesh, sources: NDArray[np.int64], targets: list[NDArray
         remap = fixed.from_input
         mesh, sources = fixed.mesh, remap[sources]
         targets = [np.where(t >= 0, remap[np.maximum(t, 0)], -1) for t in targets]
-    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    if method == "heat":
-        solver = pp3d.MeshHeatMethodDistanceSolver(v, f)
-        field_of = solver.compute_distance
-    elif method == "fast_marching":
-        fm = pp3d.MeshFastMarchingDistanceSolver(v, f)
-
-        def field_of(i: int) -> NDArray[np.float64]:
-            return np.asarray(fm.compute_distance([[(int(i), [])]]))
-    else:
-        raise EvaluationError(f"method must be 'fast_marching' or 'heat', got {method!r}")
+    solver = _geodesic_solver(method)
     uniq, inverse = np.unique(sources, return_inverse=True)
-    for u_idx, src in enumerate(uniq):
-        rows = np.flatnonzero(inverse == u_idx)
-        dist = np.asarray(field_of(int(src)), dtype=np.float64)
-        for o, tg in zip(out, targets):
-            t = tg[rows]
-            ok = t >= 0
-            o[rows[ok]] = dist[t[ok]]
+    for start in range(0, uniq.size, CHUNK):  # (chunk, n) fields at a time, not (M, n)
+        chunk = uniq[start:start + CHUNK]
+        fields = np.asarray(solver.distances(mesh, chunk), dtype=np.float64)
+        for c_idx, src in enumerate(chunk):
+            rows = np.flatnonzero(inverse == start + c_idx)
+            for o, tg in zip(out, targets):
+                t = tg[rows]
+                ok = t >= 0
+                o[rows[ok]] = fields[c_idx, t[ok]]
     for o, tg in zip(out, targets):
         o[(tg == sources)] = 0.0  # exact zero where the answer is the vertex itself
     return out
