@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import icosphere
 
 from hiercorr.errors import ConfigError, InvalidMeshError
 from hiercorr.mesh import Mesh
@@ -20,26 +21,6 @@ SOLVERS = [FastMarchingGeodesics(), HeatGeodesics(), DijkstraGeodesics()]
 # Mean relative error measured on the 2,562-vertex icosphere with 20 sources:
 # fast marching 1.2 %, heat 1.0 %, Dijkstra 7.0 %; the bounds sit a little above.
 MEAN_REL_BOUND = {"fast_marching": 0.015, "heat": 0.015, "dijkstra": 0.085}
-
-
-def icosphere(subdivisions: int) -> Mesh:
-    """Unit icosphere built by midpoint subdivision of an icosahedron, projected to the sphere."""
-    t = (1.0 + 5 ** 0.5) / 2.0
-    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
-                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
-    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
-                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
-                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
-    for _ in range(subdivisions):
-        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-        uniq, inv = np.unique(e, axis=0, return_inverse=True)
-        mid = len(v) + inv.reshape(3, -1).T  # midpoints of edges (01, 12, 20) of each face
-        v = np.vstack([v, 0.5 * (v[uniq[:, 0]] + v[uniq[:, 1]])])
-        a, b, c = f.T
-        ab, bc, ca = mid.T
-        f = np.concatenate([np.stack(x, axis=1) for x in
-                            ([a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca])])
-    return Mesh(v / np.linalg.norm(v, axis=1, keepdims=True), f)
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import open3d as o3d
 import pytest
+from conftest import icosphere as icosphere_mesh
 
 from hiercorr.errors import ConfigError, HiercorrError, OutputExistsError
 from hiercorr.mesh import Mesh
@@ -30,11 +31,9 @@ def data_dir() -> Path:
 
 
 def icosphere(subdiv: int = 3, scale: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> Mesh:
-    """A unit icosphere (20 * 4**subdiv faces), scaled per axis into an ellipsoid."""
-    m = o3d.geometry.TriangleMesh.create_icosahedron(radius=1.0).subdivide_midpoint(subdiv)
-    v = np.asarray(m.vertices)
-    v = v / np.linalg.norm(v, axis=1, keepdims=True) * np.asarray(scale)
-    return Mesh(v, np.asarray(m.triangles))
+    """The unit icosphere of conftest.py, scaled per axis into an ellipsoid."""
+    m = icosphere_mesh(subdiv)
+    return Mesh(np.asarray(m.vertices) * np.asarray(scale), m.faces)
 
 
 @pytest.fixture(scope="module")

@@ -5,10 +5,10 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-import open3d as o3d
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from conftest import icosphere as icosphere_mesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import ConvexHull
@@ -20,10 +20,9 @@ from hiercorr.spectral import SpectralError, cotangent_laplacian, eigenpairs, ma
 
 
 def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit sphere: icosahedron, midpoint-subdivided, vertices projected to radius 1."""
-    m = o3d.geometry.TriangleMesh.create_icosahedron(1.0).subdivide_midpoint(subdivisions)
-    v = np.asarray(m.vertices)
-    return v / np.linalg.norm(v, axis=1, keepdims=True), np.asarray(m.triangles).astype(np.int64)
+    """The unit icosphere of conftest.py, as (vertices, faces) arrays."""
+    m = icosphere_mesh(subdivisions)
+    return np.array(m.vertices), np.array(m.faces)
 
 
 def random_hull(seed: int, n: int = 60) -> tuple[np.ndarray, np.ndarray]:
