@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from hiercorr.hookspecs import hookimpl
 from hiercorr.iqp import IQPProblem, IQPSolution, candidate_mask
 from hiercorr.params import check_float, check_int
+from hiercorr.qap import replicator_dynamics  # the game dynamics, shared with hiercorr.partial
 
 from .solver_simple import linear_assignment
 
@@ -76,37 +77,6 @@ def payoff_matrix(rows: NDArray[np.int64], cols: NDArray[np.int64], linear: NDAr
     pay *= sim[:, None] * sim[None, :]
     pay[(rows[:, None] == rows[None, :]) | (cols[:, None] == cols[None, :])] = 0.0
     return pay
-
-
-def replicator_dynamics(payoff: NDArray[np.float64], *, max_iter: int = 1000,
-                        tol: float = 1e-10) -> NDArray[np.float64]:
-    """Discrete replicator dynamics ``x <- x * (A x) / (x' A x)`` from the barycentre.
-
-    Parameters
-    ----------
-    payoff : (K, K) float64, nonnegative
-    max_iter : int
-    tol : float
-        Stop when the L1 change of ``x`` falls below it.
-
-    Returns
-    -------
-    (K,) float64
-        A point of the simplex (an ESS of the game when the dynamics converged).
-    """
-    k = payoff.shape[0]
-    x = np.full(k, 1.0 / k)
-    for _ in range(max_iter):
-        ax = payoff @ x
-        mean = float(x @ ax)
-        if mean <= 0.0:
-            break
-        new = x * ax / mean
-        if float(np.abs(new - x).sum()) < tol:
-            x = new
-            break
-        x = new
-    return x
 
 
 def _support_matching(x: NDArray[np.float64], rows: NDArray[np.int64], cols: NDArray[np.int64],

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from ._arrays import readonly, set_frozen
 from .errors import HiercorrError
 from .mesh import Mesh
+from .qap import replicator_dynamics
 
 __all__ = [
     "UNMATCHED_REASONS",
@@ -169,22 +170,6 @@ def consistency_payoff(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], di
     return pay
 
 
-def _replicator(payoff: NDArray[np.float64], max_iter: int = 3000, tol: float = 1e-12) -> NDArray[np.float64]:
-    k = payoff.shape[0]
-    x = np.full(k, 1.0 / k)
-    for _ in range(max_iter):
-        ax = payoff @ x
-        mean = float(x @ ax)
-        if mean <= 0.0:
-            break
-        new = x * ax / mean
-        done = float(np.abs(new - x).sum()) < tol
-        x = new
-        if done:
-            break
-    return x
-
-
 def relative_scale(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b: NDArray[np.float64]) -> float:
     """Median ratio ``dist_b / dist_a`` over pairs of matches (1 if fewer than 2 matches)."""
     if len(pairs) < 2:
@@ -227,7 +212,8 @@ def consistent_core(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_
     scale = 1.0
     keep = np.ones(p, dtype=bool)
     for _ in range(max(1, rounds)):
-        x = _replicator(consistency_payoff(pairs, dist_a, dist_b, scale=scale, sharpness=sharpness, trust=trust))
+        x = replicator_dynamics(consistency_payoff(pairs, dist_a, dist_b, scale=scale, sharpness=sharpness, trust=trust),
+                                max_iter=3000, tol=1e-12)
         keep = x > support * float(x.max())
         if keep.sum() >= 3:
             scale = relative_scale(pairs[keep], dist_a, dist_b)

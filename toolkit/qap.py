@@ -33,6 +33,7 @@ from .errors import SolverError
 from .iqp import IQPProblem
 
 __all__ = [
+    "replicator_dynamics",
     "ENUMERATION_LIMIT",
     "PairSpace",
     "pair_space",
@@ -652,3 +653,34 @@ def pair_lower_bounds(space: PairSpace, ascent: int = ASCENT_ITERATIONS) -> NDAr
         bound, _, _, _, _ = _node_bound(wb, lin2 + wb[k] + wb[:, k], sub, free, sub.n - 1)
         out[idx[k]] = const + lin2[k] + bound
     return out
+
+
+def replicator_dynamics(payoff: NDArray[np.float64], *, max_iter: int = 1000,
+                        tol: float = 1e-10) -> NDArray[np.float64]:
+    """Discrete replicator dynamics ``x <- x * (A x) / (x' A x)`` from the barycentre.
+
+    Parameters
+    ----------
+    payoff : (K, K) float64, nonnegative
+    max_iter : int
+    tol : float
+        Stop when the L1 change of ``x`` falls below it.
+
+    Returns
+    -------
+    (K,) float64
+        A point of the simplex (an ESS of the game when the dynamics converged).
+    """
+    k = payoff.shape[0]
+    x = np.full(k, 1.0 / k)
+    for _ in range(max_iter):
+        ax = payoff @ x
+        mean = float(x @ ax)
+        if mean <= 0.0:
+            break
+        new = x * ax / mean
+        if float(np.abs(new - x).sum()) < tol:
+            x = new
+            break
+        x = new
+    return x
