@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from hiercorr.errors import SolverError
 from hiercorr.hookspecs import hookimpl
 from hiercorr.iqp import IQPProblem, IQPSolution
-from hiercorr.params import check_choice, check_float, check_int
+from hiercorr.params import check_bool, check_choice, check_float, check_int
 from hiercorr.qap import (
     ENUMERATION_LIMIT,
     PairSpace,
@@ -297,21 +297,28 @@ class PulpSolver:
         Nodes the presolve branch and bound may explore before the problem goes to the ILP
         (0: no presolve search, only the local-search warm start). A node budget, not a time,
         so the path taken is the same on a fast or a loaded machine.
+    ilp_after_presolve : bool
+        Hand a problem the presolve did not close within ``presolve_nodes`` to the ILP (whose
+        stop is the time limit, so its answer can depend on the machine's load). False returns
+        the presolve's incumbent at once, status "feasible": the answer is then the same on any
+        machine. On TOSCA the ILP closed none of the leaves the presolve left open (issue 13).
     """
 
     name: ClassVar[str] = "pulp"
     linearization: str = "glover"
     backend: str = "auto"
-    time_limit: float = 2.0
+    time_limit: float = 30.0
     mip_gap: float = 1e-6
     node_limit: int = 0
     enumerate_below: int = 720
     presolve_nodes: int = 50_000
+    ilp_after_presolve: bool = False
 
     def __post_init__(self) -> None:
         check_int(self.name, "enumerate_below", self.enumerate_below, low=0, high=ENUMERATION_LIMIT)
         check_int(self.name, "node_limit", self.node_limit, low=0)
         check_int(self.name, "presolve_nodes", self.presolve_nodes, low=0)
+        check_bool(self.name, "ilp_after_presolve", self.ilp_after_presolve)
         check_choice(self.name, "linearization", self.linearization, tuple(_BUILDERS))
         check_choice(self.name, "backend", self.backend, ("auto", "highs", "cbc"))
         check_float(self.name, "time_limit", self.time_limit, low=0.0, closed="neither")
@@ -373,6 +380,11 @@ class PulpSolver:
                 return self._done(problem, space.cols[sel], "feasible", "presolve",
                                   f"time limit of {self.time_limit:g} s reached in the presolve branch and "
                                   f"bound after {res.nodes} nodes; best incumbent, optimality not proven", start)
+            if not self.ilp_after_presolve:
+                return self._done(problem, space.cols[sel], "feasible", "presolve",
+                                  f"node budget of {self.presolve_nodes} reached in the presolve branch and "
+                                  f"bound; best incumbent (the same on any machine), optimality not proven",
+                                  start)
         return self._solve_ilp(problem, space, sel, value, nodes, start, deadline)
 
     def _solve_ilp(self, problem: IQPProblem, space: PairSpace, sel: NDArray[np.int64], value: float,

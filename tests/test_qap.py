@@ -175,7 +175,7 @@ def test_infeasible_problem_is_a_solver_error() -> None:
 
 @pytest.mark.parametrize("kind,n,m,seed,pruned", CASES[::2])
 @pytest.mark.parametrize("params", [{"enumerate_below": 0},  # presolve branch and bound
-                                    {"enumerate_below": 0, "presolve_nodes": 1},  # the ILP after 1 node
+                                    {"enumerate_below": 0, "presolve_nodes": 1, "ilp_after_presolve": True},  # the ILP after 1 node
                                     {"enumerate_below": 0, "presolve_nodes": 0}],  # the ILP from the warm start
                          ids=["presolve", "ilp-after-1-node", "ilp"])
 def test_every_pulp_path_is_optimal(kind: str, n: int, m: int, seed: int, pruned: bool, params: dict) -> None:
@@ -218,3 +218,13 @@ def test_forced_rows_remove_their_column_elsewhere() -> None:
                        allowed=np.array([[True, False, False], [True, False, False]]))
     with pytest.raises(SolverError, match="infeasible"):
         drop_isolated_pairs(pair_space(clash))
+
+
+def test_a_node_budget_stop_is_the_same_at_any_time_limit():
+    from hiercorr.conformance import random_iqp
+    from hiercorr.plugins.solver_pulp import PulpSolver
+
+    problem = random_iqp(9, 12, seed=4)  # too big to close in 20 nodes
+    answers = [PulpSolver(presolve_nodes=20, enumerate_below=0, time_limit=t).solve(problem) for t in (5.0, 60.0)]
+    assert all(a.status == "feasible" and "node budget" in a.message for a in answers)
+    np.testing.assert_array_equal(answers[0].assignment, answers[1].assignment)
