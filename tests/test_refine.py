@@ -316,3 +316,14 @@ def test_bench_runs_ours_and_pyfm_side_by_side(tmp_path):
         assert 0.0 <= r["dense_error_normalised"] < 1.0 and r["dense_n_evaluated"] == 500
     assert rows["pyfm"]["peer_timings"]["zoomout"] > 0
     assert "pyfm" in (out / "summary.md").read_text()
+
+
+def test_grid_sample_is_invariant_to_rigid_motion_scale_and_permutation():
+    rng = np.random.default_rng(3)
+    p = rng.normal(size=(3000, 3)) * np.array([3.0, 1.5, 0.5])
+    p[:, 0] += 0.3 * p[:, 1] ** 2  # no symmetry, so the principal frame is well defined
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    moved = 7.5 * p @ q.T + np.array([10.0, -3.0, 2.0])
+    perm = rng.permutation(len(p))
+    assert np.array_equal(grid_sample(p, 400), grid_sample(moved, 400))
+    assert np.array_equal(np.sort(perm[grid_sample(p[perm], 400)]), grid_sample(p, 400))

@@ -40,12 +40,25 @@ log = logging.getLogger(__name__)
 
 
 
+def _principal_frame(p: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``p`` centred and expressed in its principal axes, each axis's sign fixed by the third
+    moment (so rotations of the input give the same coordinates)."""
+    c = p - p.mean(axis=0)
+    _, vecs = np.linalg.eigh(c.T @ c)
+    q = c @ vecs[:, ::-1]
+    signs = np.where(np.sum(q ** 3, axis=0) < 0, -1.0, 1.0)
+    return q * signs
+
+
 def grid_sample(points: NDArray[np.float64], size: int) -> NDArray[np.int64]:
     """An evenly spread sample of about ``size`` points: one per occupied cubic voxel.
 
-    The voxel edge is adjusted (a few passes) until the count is within 10% of ``size``; the
-    point kept per voxel is the one closest to the voxel's centre (deterministic, O(n log n),
-    unlike a farthest-point sample's O(n size)).
+    The voxels are laid in the points' principal-axes frame (axes by decreasing variance, each
+    axis pointing where the third moment is positive), so the sample is the same under rigid
+    motion, uniform scale and a permutation of the points (the pipeline's invariance, tested in
+    tests/test_properties.py). The voxel edge is adjusted (a few passes) until the count is
+    within 10% of ``size``; the point kept per voxel is the one closest to the voxel's centre
+    (deterministic, O(n log n), unlike a farthest-point sample's O(n size)).
 
     Parameters
     ----------
@@ -64,6 +77,7 @@ def grid_sample(points: NDArray[np.float64], size: int) -> NDArray[np.int64]:
         raise FunctionalMapError("grid_sample needs at least one point, got 0")
     if size >= n:
         return np.arange(n, dtype=np.int64)
+    p = _principal_frame(p)
     lo = p.min(axis=0)
     extent = float(np.max(p.max(axis=0) - lo)) or 1.0
     edge = extent / max(np.sqrt(size), 1.0)
