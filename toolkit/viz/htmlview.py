@@ -105,6 +105,12 @@ def match_figure(source: Mesh, target: Mesh, source_vertices: ArrayLike, target_
             traces.append(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="markers", marker=marker,
                                        text=hover, hoverinfo="text", name=name, showlegend=False))
             marker = dict(marker, showscale=False) if err is not None else marker
+    fig = _figure(go, traces, title)
+    return fig
+
+
+def _figure(go: Any, traces: list[Any], title: str | None) -> Any:
+    """The plotly figure of ``traces``: hidden axes, an orthographic camera looking down z."""
     fig = go.Figure(data=traces)
     hidden = dict(visible=False, showbackground=False)
     fig.update_layout(
@@ -199,15 +205,7 @@ def dense_html(source: Mesh, target: Mesh, dense: ArrayLike, path: str | os.Path
         traces.append(go.Mesh3d(x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2], name=name,
                                 vertexcolor=_rgb_strings(rgba), flatshading=False, hoverinfo="skip",
                                 lighting=dict(ambient=0.55, diffuse=0.7, specular=0.05, roughness=0.9)))
-    fig = go.Figure(data=traces)
-    hidden = dict(visible=False, showbackground=False)
-    fig.update_layout(
-        title=dict(text=title) if title else None,
-        scene=dict(xaxis=hidden, yaxis=hidden, zaxis=hidden, aspectmode="data",
-                   camera=dict(eye=dict(x=0.0, y=0.0, z=1.6), up=dict(x=0.0, y=1.0, z=0.0),
-                               projection=dict(type="orthographic"))),
-        margin=dict(l=0, r=0, t=40 if title else 0, b=0), paper_bgcolor="white", showlegend=False,
-    )
+    fig = _figure(go, traces, title)
     import plotly.io as pio
 
     html = pio.to_html(fig, include_plotlyjs=True, full_html=True, default_width="100%",
