@@ -208,7 +208,7 @@ class FunctionalMapRefiner:
             subset = np.zeros(pa.size, dtype=bool)
             subset[rng.choice(pa.size, size=self.consensus_size, replace=False)] = True
             c = fit(subset)
-            consistent = nearest_rows(emb_a @ c, emb_b) == own
+            consistent = nearest_rows(emb_a, emb_b @ c.T) == own  # the adjoint form, as fmap reads maps
             count = int(consistent.sum())
             if count > best_count:
                 best, best_count = consistent, count

@@ -3,8 +3,12 @@
 Convention: a point-to-point map ``T`` sends each source vertex ``i`` to a target vertex
 ``T(i)``; its functional map ``C`` (``ka x kb``) pulls target functions back to the source in
 the two Laplace-Beltrami bases: ``Phi_a C ~ Pi_T Phi_b`` (Ovsjanikov et al. 2012). ``T`` is read
-from ``C`` by nearest neighbours of the rows of ``Phi_a C`` among the rows of ``Phi_b``
-(exact nearest neighbours), and ZoomOut (Melzi et al. 2019) alternates the two while the basis grows.
+from ``C`` in the adjoint form of ZoomOut (Melzi et al. 2019, Eq. 2): each row of ``Phi_a`` finds
+its nearest row of ``Phi_b C^T`` (exact nearest neighbours), and ZoomOut alternates the two while
+the basis grows. (The direct form, rows of ``Phi_a C`` among rows of ``Phi_b``, is not the same
+when ``C`` is not orthogonal, and is much worse: fitted from a many-to-one map, ``C`` has a
+blurred, rank-deficient part that the direct form carries into the search; measured in
+docs/paper-reading.md, "Issue 12, third session".)
 Following Magnet and Ovsjanikov (2023), the iterations run on an evenly spread sample of each
 shape; only the final extraction visits every source vertex, and it compares each with the
 target vertices near its best target sample only. Nothing here builds an ``n x n`` matrix:
@@ -270,8 +274,8 @@ def candidate_lists(points: NDArray[np.float64], samples: NDArray[np.int64],
 
 def pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
                   phi_b: NDArray[np.float64]) -> NDArray[np.int64]:
-    """The point-to-point map of a functional map: row i of ``phi_a @ C`` to its nearest row of
-    ``phi_b``.
+    """The point-to-point map of a functional map: row i of ``phi_a`` to its nearest row of
+    ``phi_b @ C.T`` (the adjoint form, see the module docstring).
 
     Parameters
     ----------
@@ -287,7 +291,7 @@ def pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
         Indices into the rows of ``phi_b``.
     """
     ka, kb = fmap.shape
-    return nearest_rows(phi_a[:, :ka] @ fmap, phi_b[:, :kb])
+    return nearest_rows(phi_a[:, :ka], phi_b[:, :kb] @ fmap.T)
 
 
 def functional_map_from_pointwise(phi_a: NDArray[np.float64], phi_b_mapped: NDArray[np.float64],
@@ -317,8 +321,8 @@ def functional_map_from_pointwise(phi_a: NDArray[np.float64], phi_b_mapped: NDAr
 def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
                           samples_b: NDArray[np.int64], candidates: NDArray[np.int64]) -> NDArray[np.int64]:
     """Point-to-point map of a functional map, searched coarse to fine: each query row of
-    ``phi_a @ C`` finds its nearest target sample, then its nearest target vertex among that
-    sample's candidate list (:func:`candidate_lists`).
+    ``phi_a`` finds its nearest target sample in the embedding ``phi_b @ C.T``, then its nearest
+    target vertex among that sample's candidate list (:func:`candidate_lists`).
 
     Parameters
     ----------
@@ -338,8 +342,8 @@ def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
         Target vertices.
     """
     ka, kb = fmap.shape
-    emb = phi_a[:, :ka] @ fmap
-    base = phi_b[:, :kb]
+    emb = phi_a[:, :ka]
+    base = phi_b[:, :kb] @ fmap.T
     best = nearest_rows(emb, base[samples_b])
     return local_nearest_rows(emb, base, candidates, best)
 
@@ -349,8 +353,8 @@ def zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArra
     """ZoomOut: grow a square functional map from its size to ``k_final`` by ``step``.
 
     Each iteration reads the point-to-point map of the current ``C`` between the two samples
-    (nearest rows of ``phi_a @ C`` among the rows of ``phi_b``) and fits a ``step``-larger
-    ``C`` to it by least squares.
+    (:func:`pointwise_map`, the adjoint form) and fits a ``step``-larger ``C`` to it by least
+    squares.
 
     Parameters
     ----------
@@ -379,6 +383,6 @@ def zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArra
     k = c.shape[0]
     while k < k_final:
         k = min(k + max(int(step), 1), k_final)
-        t = nearest_rows(phi_a[:, :c.shape[0]] @ c, phi_b[:, :c.shape[1]])
+        t = pointwise_map(c, phi_a, phi_b)
         c = functional_map_from_pointwise(phi_a[:, :k], phi_b[t, :k], weights)
     return c
