@@ -23,6 +23,7 @@ from hiercorr.errors import RefinementError
 from hiercorr.fmap import (
     candidate_lists,
     fit_functional_map,
+    functional_map_from_pointwise,
     grid_sample,
     landmark_coefficients,
     nearest_rows,
@@ -30,6 +31,7 @@ from hiercorr.fmap import (
     zoomout,
 )
 from hiercorr.hookspecs import hookimpl
+from hiercorr.orientation import map_orientation, outward_sign
 from hiercorr.params import check_bool, check_float, check_int
 
 if TYPE_CHECKING:
@@ -101,6 +103,23 @@ class FunctionalMapRefiner:
         Send each seed pair the consensus kept to its own target keypoint in the dense map
         (hard constraints); the pairs it dropped, and all pairs when False, are re-read from
         the spectral map.
+    orientation_rounds : int
+        Orientation checks of the dense map (:func:`hiercorr.orientation.map_orientation` on
+        the ZoomOut samples). While more than ``reversed_share`` of the samples see their
+        orientation reversed (a region sent onto its mirror twin), the seed pairs lying in
+        reversed regions are dropped and the map is fitted again, kept only if it reverses
+        less. 0 turns the check off (the second session's refiner).
+    reversed_share : float
+        Share of reversed samples (orientation score < 0) a map may keep without a new round.
+        Ground-truth maps of TOSCA reverse 0.3-0.7% of the samples, good refined maps 7-13%,
+        maps with a region on its mirror twin 35-37% (docs/paper-reading.md, "Issue 12, third
+        session").
+    trusted_orientation : float
+        Samples whose orientation score exceeds this seed the restart.
+    restart_k : int
+        Basis size of the functional map fitted, by least squares, to the map on the trusted
+        samples before ZoomOut runs again: small, so that the trusted part decides the whole
+        shape (a large basis can fit the reversed region separately and keeps it).
     """
 
     name: ClassVar[str] = "fmap"
@@ -117,6 +136,10 @@ class FunctionalMapRefiner:
     consensus: int = 300
     consensus_size: int = 4
     pin_landmarks: bool = True
+    orientation_rounds: int = 2
+    reversed_share: float = 0.2
+    trusted_orientation: float = 0.5
+    restart_k: int = 6
 
     def __post_init__(self) -> None:
         owner = f"refiner {self.name!r}"
@@ -133,6 +156,10 @@ class FunctionalMapRefiner:
         check_int(owner, "consensus", self.consensus, low=0)
         check_int(owner, "consensus_size", self.consensus_size, low=2)
         check_bool(owner, "pin_landmarks", self.pin_landmarks)
+        check_int(owner, "orientation_rounds", self.orientation_rounds, low=0)
+        check_float(owner, "reversed_share", self.reversed_share, low=0.0, high=1.0)
+        check_float(owner, "trusted_orientation", self.trusted_orientation, low=-1.0, high=1.0)
+        check_int(owner, "restart_k", self.restart_k, low=1)
         if self.k_final < self.k_init:
             from hiercorr.errors import ConfigError
 
@@ -161,20 +188,62 @@ class FunctionalMapRefiner:
         k0, kf = min(self.k_init, kmax), min(self.k_final, kmax)
         phi_a, phi_b = sa.eigenvectors, sb.eigenvectors
         with threadpool_limits(1):  # one BLAS thread: the same answer and time on any machine load
-            c0, keep = self._initial_map(pa, pb, sa.eigenvalues, sb.eigenvalues, phi_a, phi_b, k0)
+            fit, keep = self._initial_map(pa, pb, sa.eigenvalues, sb.eigenvalues, phi_a, phi_b, k0)
             samp_a = grid_sample(source.mesh.vertices, self.sample)
             samp_b = grid_sample(target.mesh.vertices, self.sample)
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
-            c = zoomout(c0, phi_a[samp_a], phi_b[samp_b], kf, self.step)
-            out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand)
+
+            def dense(c: NDArray[np.float64]) -> NDArray[np.int64]:
+                c = zoomout(c, phi_a[samp_a], phi_b[samp_b], kf, self.step)
+                return sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand)
+
+            def restart(src: NDArray[np.int64], tgt: NDArray[np.int64]) -> NDArray[np.int64]:
+                k = min(self.restart_k, kf)
+                return dense(functional_map_from_pointwise(phi_a[src, :k], phi_b[tgt, :k]))
+
+            out = dense(fit(keep))
+            if self.orientation_rounds > 0:
+                out, keep = self._orientation_rounds(source, target, samp_a, out, keep, pa, pb, restart)
         if self.pin_landmarks:  # only the pairs the consensus kept: the others are re-read
             out[pa[keep]] = pb[keep]
         return out
 
+    def _orientation_rounds(self, source: "PreparedShape", target: "PreparedShape", samples: NDArray[np.int64],
+                            out: NDArray[np.int64], keep: NDArray[np.bool_], pa: NDArray[np.int64],
+                            pb: NDArray[np.int64], restart: Callable[[NDArray[np.int64], NDArray[np.int64]], NDArray[np.int64]]
+                            ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """Restart ZoomOut from the part of the map that keeps the orientation, while that lowers
+        the share of reversed samples; return the map and the seed pairs still trusted."""
+        xa, xb = source.mesh.vertices, target.mesh.vertices
+        na = source.mesh.vertex_normals * outward_sign(xa, source.mesh.faces)
+        nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
+        score = map_orientation(xa, na, xb, nb, samples, out[samples])
+        reversed_now = float(np.mean(score < 0))
+        restarted = False
+        for _ in range(self.orientation_rounds):
+            if reversed_now <= self.reversed_share:
+                break
+            kept = samples[score > self.trusted_orientation]
+            if kept.size < 3 * self.restart_k:
+                break
+            new = restart(kept, out[kept])
+            new_score = map_orientation(xa, na, xb, nb, samples, new[samples])
+            new_reversed = float(np.mean(new_score < 0))
+            log.debug("fmap refiner: restart from %d of %d samples: reversed share %.3f -> %.3f",
+                      kept.size, samples.size, reversed_now, new_reversed)
+            if new_reversed >= reversed_now:
+                break
+            out, score, reversed_now, restarted = new, new_score, new_reversed, True
+        if restarted:  # pin only the seed pairs the new map agrees with (3-D, within 5% of sqrt(area))
+            near = np.linalg.norm(xb[out[pa]] - xb[pb], axis=1) <= 0.05 * np.sqrt(target.mesh.area)
+            keep = keep & near
+        return out, keep
+
     def _initial_map(self, pa: NDArray[np.int64], pb: NDArray[np.int64], lam_a: NDArray[np.float64],
                      lam_b: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
-                     k0: int) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-        """The landmark-constrained functional map of size k0, and the seed pairs it kept."""
+                     k0: int) -> tuple[Callable[[NDArray[np.bool_]], NDArray[np.float64]], NDArray[np.bool_]]:
+        """The fit of a landmark-constrained functional map of size k0 to a subset of the seed
+        pairs, and the subset the consensus (and the inlier test) kept."""
         unit = 1.0 / max(float(lam_a[k0 - 1]), 1e-12)
         times = unit * np.geomspace(self.time_min, self.time_max, self.n_times)
 
@@ -186,14 +255,14 @@ class FunctionalMapRefiner:
         keep = np.ones(pa.size, dtype=bool)
         if self.consensus > 0 and pa.size > self.consensus_size:
             keep = self._consensus(pa, pb, phi_a, phi_b, k0, fit)
-        c0 = fit(keep)
         if self.inlier_factor > 0 and pa.size >= 8:
+            c0 = fit(keep)
             res = np.linalg.norm(phi_a[pa, :k0] @ c0 - phi_b[pb, :k0], axis=1)
-            keep = res <= self.inlier_factor * float(np.median(res))
-            if 4 <= int(keep.sum()) < pa.size:
-                log.debug("fmap refiner: refitting on %d of %d landmark pairs", int(keep.sum()), pa.size)
-                c0 = fit(keep)
-        return c0, keep
+            inliers = res <= self.inlier_factor * float(np.median(res))
+            if 4 <= int(inliers.sum()) < pa.size:
+                log.debug("fmap refiner: refitting on %d of %d landmark pairs", int(inliers.sum()), pa.size)
+                keep = inliers
+        return fit, keep
 
     def _consensus(self, pa: NDArray[np.int64], pb: NDArray[np.int64], phi_a: NDArray[np.float64],
                    phi_b: NDArray[np.float64], k0: int, fit: Callable[[NDArray[np.bool_]], NDArray[np.float64]]

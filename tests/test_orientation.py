@@ -11,6 +11,7 @@ from hiercorr.errors import OrientationError
 from hiercorr.orientation import (
     face_gradients,
     keypoint_frames,
+    map_orientation,
     orientation_channels,
     outward_sign,
     pair_orientation,
@@ -153,3 +154,36 @@ def test_prepared_shape_carries_frames_through_save_and_load(tmp_path):
         replace(shape, normals=None)
     bare = replace(shape, directions=None, normals=None)  # a shape without frames still works
     assert not bare.has_orientation
+
+
+def test_map_orientation_keeps_an_isometry_and_flips_a_mirror_twin():
+    mesh = icosphere(3)
+    rng = np.random.default_rng(5)
+    v = mesh.vertices * (1.0 + 0.05 * rng.standard_normal(mesh.n_vertices))[:, None]
+    bumped = Mesh(v, mesh.faces)
+    normals = bumped.vertex_normals * outward_sign(v, mesh.faces)
+    samples = np.arange(0, mesh.n_vertices, 2)
+    q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    rot = q * np.sign(np.linalg.det(q))
+    moved = v @ rot.T + 3.0
+    moved_normals = Mesh(moved, mesh.faces).vertex_normals * outward_sign(moved, mesh.faces)
+    kept = map_orientation(v, normals, moved, moved_normals, samples, samples)
+    assert kept.min() > 0.9
+    mirror = v * np.array([-1.0, 1.0, 1.0])
+    faces = mesh.faces[:, ::-1]  # re-wound outwards: a proper mesh of the mirror twin
+    mirror_normals = Mesh(mirror, faces).vertex_normals * outward_sign(mirror, faces)
+    flipped = map_orientation(v, normals, mirror, mirror_normals, samples, samples)
+    assert flipped.max() < -0.9
+    # on the round sphere, a map that is the identity on x > 0 and the mirror x -> -x on x < 0
+    # reverses the samples of the mirrored half (away from the seam) and keeps the others
+    from scipy.spatial import cKDTree
+
+    u = mesh.vertices
+    twin = cKDTree(u).query(u * np.array([-1.0, 1.0, 1.0]))[1]
+    images = np.where(u[samples, 0] > 0, samples, twin[samples])
+    n_u = mesh.vertex_normals * outward_sign(u, mesh.faces)
+    score = map_orientation(u, n_u, u, n_u, samples, images)
+    x = u[samples, 0]
+    assert np.all(score[x > 0.3] > 0.9) and np.all(score[x < -0.3] < -0.9)
+    with pytest.raises(OrientationError, match="equal length"):
+        map_orientation(v, normals, moved, moved_normals, samples, samples[:-1])

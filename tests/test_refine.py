@@ -24,7 +24,7 @@ from hiercorr.fmap import (
     zoomout,
 )
 from hiercorr.registry import make_registry
-from hiercorr.results import Correspondences, MatchResult
+from hiercorr.results import Correspondences, KeypointMatches, MatchResult
 
 
 @pytest.fixture(scope="module")
@@ -327,3 +327,26 @@ def test_grid_sample_is_invariant_to_rigid_motion_scale_and_permutation():
     perm = rng.permutation(len(p))
     assert np.array_equal(grid_sample(p, 400), grid_sample(moved, 400))
     assert np.array_equal(np.sort(perm[grid_sample(p[perm], 400)]), grid_sample(p, 400))
+
+
+def test_orientation_rounds_repair_a_map_half_sent_to_the_mirror_twin(fixture):
+    """Half the seed pairs sent to their mirror twins and no consensus to drop them: the fitted
+    map reverses a region; the orientation rounds restart it from the part that keeps the
+    orientation and bring it back towards the true map."""
+    from scipy.spatial import cKDTree
+
+    a, b, truth = fixture
+    xb = b.mesh.vertices
+    twin = cKDTree(xb).query(xb * np.array([-1.0, 1.0, 1.0]))[1]  # the demo figure is mirror-symmetric
+    images = truth[a.keypoints.indices]
+    images = np.where(xb[images, 0] < 0, twin[images], images)
+    tgt = np.asarray(cKDTree(xb[b.keypoints.indices]).query(xb[images])[1], dtype=np.int64)
+    z = np.zeros(tgt.size)
+    seed = KeypointMatches(Correspondences(np.arange(tgt.size), tgt, z.astype(np.int64), z))
+    reg = make_registry()
+    errors = {}
+    for rounds in (0, 2):
+        out = reg.create("refiner", "fmap", {"consensus": 0, "pin_landmarks": False,
+                                             "orientation_rounds": rounds}).refine(a, b, seed)
+        errors[rounds] = float(np.linalg.norm(xb[out] - xb[truth], axis=1).mean())
+    assert errors[2] < 0.7 * errors[0]

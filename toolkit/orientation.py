@@ -34,6 +34,8 @@ __all__ = [
     "pair_orientation",
     "triple_orientation",
     "orientation_channels",
+    "MAP_NEIGHBOURS",
+    "map_orientation",
 ]
 
 DISK_RADIUS = 0.04
@@ -225,3 +227,72 @@ def orientation_channels(directions: ArrayLike, normals: ArrayLike, refs: ArrayL
     rf = np.asarray(refs, dtype=np.int64).reshape(-1)
     it = np.asarray(items, dtype=np.int64).reshape(-1)
     return triple_orientation(directions, normals, rf[:, None, None], it[None, :, None], it[None, None, :])
+
+
+MAP_NEIGHBOURS = 8
+"""Neighbouring samples per sample in :func:`map_orientation` (28 triangles each): with the
+refiner's 2,000 evenly spread samples of a unit-area shape, 8 neighbours reach about 0.05 x
+sqrt(area), wide enough that the images of a triangle rarely coincide and small enough to stay
+inside a leg or a finger."""
+
+
+def map_orientation(source_points: ArrayLike, source_normals: ArrayLike, target_points: ArrayLike,
+                    target_normals: ArrayLike, samples: ArrayLike, images: ArrayLike,
+                    n_neighbours: int = MAP_NEIGHBOURS) -> NDArray[np.float64]:
+    """How much a point-to-point map keeps the surface's orientation around each sample.
+
+    For a sample ``s`` and two of its nearest samples ``p, q`` (3-D neighbours among the
+    samples), the signed area of the triangle (s, p, q) against the outward normal at ``s`` is
+    compared with that of the images (T s, T p, T q) against the outward normal at ``T s``.
+    An isometric deformation keeps both signs equal; a map that sends a region onto its mirror
+    twin (a left leg onto the right one) flips them. The score is
+
+        o(s) = sum_{p, q} A(s, p, q) A'(s, p, q) / sum_{p, q} |A(s, p, q)| |A'(s, p, q)|
+
+    in [-1, 1] (+1: orientation kept; -1: reversed; 0 when every image triangle collapses).
+
+    Parameters
+    ----------
+    source_points : (na, 3) array_like of float
+    source_normals : (na, 3) array_like of float
+        Outward unit normals of the source.
+    target_points : (nb, 3) array_like of float
+    target_normals : (nb, 3) array_like of float
+        Outward unit normals of the target.
+    samples : (s,) array_like of int
+        Source vertices to score (at least 3).
+    images : (s,) array_like of int
+        Their target vertices under the map.
+    n_neighbours : int
+        Neighbouring samples per sample (>= 2).
+
+    Returns
+    -------
+    (s,) float64
+    """
+    from scipy.spatial import cKDTree
+
+    xa = np.asarray(source_points, dtype=np.float64)
+    na = np.asarray(source_normals, dtype=np.float64)
+    xb = np.asarray(target_points, dtype=np.float64)
+    nb = np.asarray(target_normals, dtype=np.float64)
+    smp = np.asarray(samples, dtype=np.int64).reshape(-1)
+    img = np.asarray(images, dtype=np.int64).reshape(-1)
+    if smp.size != img.size or smp.size < 3:
+        raise OrientationError(f"samples and images must have one equal length >= 3, got {smp.size} and {img.size}")
+    k = int(min(max(n_neighbours, 2), smp.size - 1))
+    _, neigh = cKDTree(xa[smp]).query(xa[smp], k=k + 1)
+    neigh = np.asarray(neigh)[:, 1:]                                  # (s, k), itself left out
+    iu, ju = np.triu_indices(k, 1)
+
+    def signed_areas(points: NDArray[np.float64], normals: NDArray[np.float64],
+                     centre: NDArray[np.int64], ring: NDArray[np.int64]) -> NDArray[np.float64]:
+        d = points[ring] - points[centre][:, None, :]                 # (s, k, 3)
+        cross = np.cross(d[:, iu], d[:, ju])                          # (s, pairs, 3)
+        return np.einsum("spi,si->sp", cross, normals[centre])
+
+    a_src = signed_areas(xa, na, smp, smp[neigh])
+    a_tgt = signed_areas(xb, nb, img, img[neigh])
+    den = np.sum(np.abs(a_src * a_tgt), axis=1)
+    num = np.sum(a_src * a_tgt, axis=1)
+    return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
