@@ -28,11 +28,12 @@ from hiercorr.fmap import (
     landmark_coefficients,
     nearest_rows,
     sampled_pointwise_map,
+    uncovered_share,
     zoomout,
 )
 from hiercorr.hookspecs import hookimpl
 from hiercorr.orientation import map_orientation, outward_sign
-from hiercorr.params import check_bool, check_float, check_int
+from hiercorr.params import check_bool, check_float, check_int, check_int_tuple
 
 if TYPE_CHECKING:
     from hiercorr.prepared import PreparedShape
@@ -106,9 +107,12 @@ class FunctionalMapRefiner:
     orientation_rounds : int
         Orientation checks of the dense map (:func:`hiercorr.orientation.map_orientation` on
         the ZoomOut samples). While more than ``reversed_share`` of the samples see their
-        orientation reversed (a region sent onto its mirror twin), the seed pairs lying in
-        reversed regions are dropped and the map is fitted again, kept only if it reverses
-        less. 0 turns the check off (the second session's refiner).
+        orientation reversed (a region sent onto its mirror twin), ZoomOut is restarted from
+        the samples whose orientation is kept (score > ``trusted_orientation``), once per size
+        in ``restart_k``; the restart with the smallest defect (share of reversed source
+        samples plus share of target samples no image comes near,
+        :func:`hiercorr.fmap.uncovered_share`) replaces the map if its defect is smaller.
+        0 turns the check off (the second session's refiner).
     reversed_share : float
         Share of reversed samples (orientation score < 0) a map may keep without a new round.
         Ground-truth maps of TOSCA reverse 0.3-0.7% of the samples, good refined maps 7-13%,
@@ -116,10 +120,11 @@ class FunctionalMapRefiner:
         session").
     trusted_orientation : float
         Samples whose orientation score exceeds this seed the restart.
-    restart_k : int
-        Basis size of the functional map fitted, by least squares, to the map on the trusted
-        samples before ZoomOut runs again: small, so that the trusted part decides the whole
-        shape (a large basis can fit the reversed region separately and keeps it).
+    restart_k : tuple of int
+        Basis sizes of the functional maps fitted, by least squares, to the map on the trusted
+        samples before ZoomOut runs again, one restart each (the one that reverses least is
+        kept): small, so that the trusted part decides the whole shape (a large basis can fit
+        the reversed region separately and keeps it). Neither size alone repairs every pair.
     """
 
     name: ClassVar[str] = "fmap"
@@ -136,10 +141,10 @@ class FunctionalMapRefiner:
     consensus: int = 300
     consensus_size: int = 4
     pin_landmarks: bool = True
-    orientation_rounds: int = 2
-    reversed_share: float = 0.2
+    orientation_rounds: int = 1
+    reversed_share: float = 0.05
     trusted_orientation: float = 0.5
-    restart_k: int = 6
+    restart_k: tuple[int, ...] = (4, 6)
 
     def __post_init__(self) -> None:
         owner = f"refiner {self.name!r}"
@@ -159,7 +164,7 @@ class FunctionalMapRefiner:
         check_int(owner, "orientation_rounds", self.orientation_rounds, low=0)
         check_float(owner, "reversed_share", self.reversed_share, low=0.0, high=1.0)
         check_float(owner, "trusted_orientation", self.trusted_orientation, low=-1.0, high=1.0)
-        check_int(owner, "restart_k", self.restart_k, low=1)
+        object.__setattr__(self, "restart_k", check_int_tuple(owner, "restart_k", self.restart_k, low=1))
         if self.k_final < self.k_init:
             from hiercorr.errors import ConfigError
 
@@ -197,43 +202,55 @@ class FunctionalMapRefiner:
                 c = zoomout(c, phi_a[samp_a], phi_b[samp_b], kf, self.step)
                 return sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand)
 
-            def restart(src: NDArray[np.int64], tgt: NDArray[np.int64]) -> NDArray[np.int64]:
-                k = min(self.restart_k, kf)
+            def restart(src: NDArray[np.int64], tgt: NDArray[np.int64], k: int) -> NDArray[np.int64]:
+                k = min(k, kf)
                 return dense(functional_map_from_pointwise(phi_a[src, :k], phi_b[tgt, :k]))
 
             out = dense(fit(keep))
             if self.orientation_rounds > 0:
-                out, keep = self._orientation_rounds(source, target, samp_a, out, keep, pa, pb, restart)
+                out, keep = self._orientation_rounds(source, target, samp_a, samp_b, out, keep, pa, pb, restart)
         if self.pin_landmarks:  # only the pairs the consensus kept: the others are re-read
             out[pa[keep]] = pb[keep]
         return out
 
     def _orientation_rounds(self, source: "PreparedShape", target: "PreparedShape", samples: NDArray[np.int64],
-                            out: NDArray[np.int64], keep: NDArray[np.bool_], pa: NDArray[np.int64],
-                            pb: NDArray[np.int64], restart: Callable[[NDArray[np.int64], NDArray[np.int64]], NDArray[np.int64]]
+                            samples_b: NDArray[np.int64], out: NDArray[np.int64], keep: NDArray[np.bool_],
+                            pa: NDArray[np.int64], pb: NDArray[np.int64],
+                            restart: Callable[[NDArray[np.int64], NDArray[np.int64], int], NDArray[np.int64]]
                             ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
-        """Restart ZoomOut from the part of the map that keeps the orientation, while that lowers
-        the share of reversed samples; return the map and the seed pairs still trusted."""
+        """Restart ZoomOut from the part of the map that keeps the orientation, and keep a restart
+        when it lowers the map's defect (reversed source samples + uncovered target samples);
+        return the map and the seed pairs still trusted."""
         xa, xb = source.mesh.vertices, target.mesh.vertices
         na = source.mesh.vertex_normals * outward_sign(xa, source.mesh.faces)
         nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
-        score = map_orientation(xa, na, xb, nb, samples, out[samples])
-        reversed_now = float(np.mean(score < 0))
+
+        def judge(m: NDArray[np.int64]) -> tuple[float, float, NDArray[np.float64]]:
+            score = map_orientation(xa, na, xb, nb, samples, m[samples])
+            reversed_share = float(np.mean(score < 0))
+            return reversed_share + uncovered_share(xb, samples_b, m[samples]), reversed_share, score
+
+        defect, reversed_now, score = judge(out)
         restarted = False
         for _ in range(self.orientation_rounds):
             if reversed_now <= self.reversed_share:
                 break
             kept = samples[score > self.trusted_orientation]
-            if kept.size < 3 * self.restart_k:
+            best: tuple[float, float, NDArray[np.float64], NDArray[np.int64]] | None = None
+            for k in self.restart_k:
+                if kept.size < 3 * k:
+                    continue
+                new = restart(kept, out[kept], k)
+                judged = judge(new)
+                log.debug("fmap refiner: restart at k=%d from %d of %d samples: defect %.3f -> %.3f "
+                          "(reversed %.3f -> %.3f)", k, kept.size, samples.size, defect, judged[0],
+                          reversed_now, judged[1])
+                if best is None or judged[0] < best[0]:
+                    best = (*judged, new)
+            if best is None or best[0] >= defect:
                 break
-            new = restart(kept, out[kept])
-            new_score = map_orientation(xa, na, xb, nb, samples, new[samples])
-            new_reversed = float(np.mean(new_score < 0))
-            log.debug("fmap refiner: restart from %d of %d samples: reversed share %.3f -> %.3f",
-                      kept.size, samples.size, reversed_now, new_reversed)
-            if new_reversed >= reversed_now:
-                break
-            out, score, reversed_now, restarted = new, new_score, new_reversed, True
+            defect, reversed_now, score, out = best
+            restarted = True
         if restarted:  # pin only the seed pairs the new map agrees with (3-D, within 5% of sqrt(area))
             near = np.linalg.norm(xb[out[pa]] - xb[pb], axis=1) <= 0.05 * np.sqrt(target.mesh.area)
             keep = keep & near

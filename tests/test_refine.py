@@ -21,6 +21,7 @@ from hiercorr.fmap import (
     grid_sample,
     local_nearest_rows,
     nearest_rows,
+    uncovered_share,
     zoomout,
 )
 from hiercorr.registry import make_registry
@@ -350,3 +351,15 @@ def test_orientation_rounds_repair_a_map_half_sent_to_the_mirror_twin(fixture):
                                              "orientation_rounds": rounds}).refine(a, b, seed)
         errors[rounds] = float(np.linalg.norm(xb[out] - xb[truth], axis=1).mean())
     assert errors[2] < 0.7 * errors[0]
+
+
+def test_uncovered_share_sees_a_map_that_is_not_onto(fixture):
+    b = fixture[1]
+    pts = b.mesh.vertices
+    samples = grid_sample(pts, 500)
+    assert uncovered_share(pts, samples, samples) == 0.0
+    half = samples[pts[samples, 0] > np.median(pts[samples, 0])]
+    folded = np.where(pts[samples, 0] > np.median(pts[samples, 0]), samples, half[0])
+    assert 0.4 < uncovered_share(pts, samples, folded) < 0.6
+    with pytest.raises(FunctionalMapError, match="target samples"):
+        uncovered_share(pts, samples[:1], samples)

@@ -38,6 +38,7 @@ __all__ = [
     "functional_map_from_pointwise",
     "sampled_pointwise_map",
     "zoomout",
+    "uncovered_share",
 ]
 
 log = logging.getLogger(__name__)
@@ -386,3 +387,35 @@ def zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArra
         t = pointwise_map(c, phi_a, phi_b)
         c = functional_map_from_pointwise(phi_a[:, :k], phi_b[t, :k], weights)
     return c
+
+
+def uncovered_share(target_points: NDArray[np.float64], target_samples: NDArray[np.int64],
+                    images: NDArray[np.int64]) -> float:
+    """Share of the target samples that no image of the map comes near: how far a map is from
+    onto. A region sent onto its twin leaves the twin's own image region uncovered.
+
+    A target sample is covered when an image lies within one sample spacing of it (3-D), the
+    spacing being sqrt(area / s) for ``s`` evenly spread samples, estimated here from the
+    samples' nearest-neighbour distances (median), so no area is needed.
+
+    Parameters
+    ----------
+    target_points : (nb, 3) float64
+    target_samples : (s,) int64
+        Evenly spread target vertices (:func:`grid_sample`), s >= 2.
+    images : (q,) int64
+        Target vertices the map reaches (for instance the images of the source samples).
+
+    Returns
+    -------
+    float
+        In [0, 1].
+    """
+    pts = np.asarray(target_points, dtype=np.float64)
+    smp = np.asarray(target_samples, dtype=np.int64)
+    img = np.asarray(images, dtype=np.int64)
+    if smp.size < 2 or img.size == 0:
+        raise FunctionalMapError(f"uncovered_share needs >= 2 target samples and >= 1 image, got {smp.size} and {img.size}")
+    spacing = float(np.median(cKDTree(pts[smp]).query(pts[smp], k=2)[0][:, 1]))
+    dist, _ = cKDTree(pts[np.unique(img)]).query(pts[smp])
+    return float(np.mean(dist > spacing))

@@ -43,6 +43,19 @@ def check_int(owner: str, name: str, value: Any, low: int | None = None,
     return int(value)
 
 
+def check_int_tuple(owner: str, name: str, value: Any, low: int | None = None,
+                    high: int | None = None) -> tuple[int, ...]:
+    """Return ``value`` (a non-empty list or tuple of ints within the interval) as a tuple, else
+    raise :class:`ConfigError`."""
+    if not isinstance(value, (list, tuple)) or not value or not all(
+            isinstance(v, int) and not isinstance(v, bool) and _in_range(v, low, high, "both") for v in value):
+        raise ConfigError(
+            f"The {name!r} parameter of {owner} must be a non-empty list of ints in "
+            f"{_interval(low, high, 'both')}. Got {value!r} instead."
+        )
+    return tuple(int(v) for v in value)
+
+
 def check_float(owner: str, name: str, value: Any, low: float | None = None,
                 high: float | None = None, closed: str = "both") -> float:
     """Return ``value`` as float if it is a finite real within the interval, else raise."""
