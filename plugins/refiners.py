@@ -27,6 +27,7 @@ from hiercorr.fmap import (
     grid_sample,
     landmark_coefficients,
     nearest_rows,
+    pointwise_map,
     sampled_pointwise_map,
     uncovered_share,
     zoomout,
@@ -196,65 +197,71 @@ class FunctionalMapRefiner:
             fit, keep = self._initial_map(pa, pb, sa.eigenvalues, sb.eigenvalues, phi_a, phi_b, k0)
             samp_a = grid_sample(source.mesh.vertices, self.sample)
             samp_b = grid_sample(target.mesh.vertices, self.sample)
-            cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
 
-            def dense(c: NDArray[np.float64]) -> NDArray[np.int64]:
+            def grow(c: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+                """ZoomOut on the samples: the final C and each source sample's target sample."""
                 c = zoomout(c, phi_a[samp_a], phi_b[samp_b], kf, self.step)
-                return sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand)
+                return c, samp_b[pointwise_map(c, phi_a[samp_a], phi_b[samp_b])]
 
-            def restart(src: NDArray[np.int64], tgt: NDArray[np.int64], k: int) -> NDArray[np.int64]:
+            def restart(images: NDArray[np.int64], trusted: NDArray[np.bool_],
+                        k: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
                 k = min(k, kf)
-                return dense(functional_map_from_pointwise(phi_a[src, :k], phi_b[tgt, :k]))
+                src = samp_a[trusted]
+                return grow(functional_map_from_pointwise(phi_a[src, :k], phi_b[images[trusted], :k]))
 
-            out = dense(fit(keep))
+            c, images = grow(fit(keep))
+            restarted = False
             if self.orientation_rounds > 0:
-                out, keep = self._orientation_rounds(source, target, samp_a, samp_b, out, keep, pa, pb, restart)
+                c, restarted = self._orientation_rounds(source, target, samp_a, samp_b, c, images, restart)
+            cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
+            out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand)
+        if restarted:  # trust only the seed pairs the new map agrees with (3-D, within 5% of sqrt(area))
+            xb = target.mesh.vertices
+            keep = keep & (np.linalg.norm(xb[out[pa]] - xb[pb], axis=1) <= 0.05 * np.sqrt(target.mesh.area))
         if self.pin_landmarks:  # only the pairs the consensus kept: the others are re-read
             out[pa[keep]] = pb[keep]
         return out
 
     def _orientation_rounds(self, source: "PreparedShape", target: "PreparedShape", samples: NDArray[np.int64],
-                            samples_b: NDArray[np.int64], out: NDArray[np.int64], keep: NDArray[np.bool_],
-                            pa: NDArray[np.int64], pb: NDArray[np.int64],
-                            restart: Callable[[NDArray[np.int64], NDArray[np.int64], int], NDArray[np.int64]]
-                            ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+                            samples_b: NDArray[np.int64], c: NDArray[np.float64], images: NDArray[np.int64],
+                            restart: Callable[[NDArray[np.int64], NDArray[np.bool_], int],
+                                              tuple[NDArray[np.float64], NDArray[np.int64]]]
+                            ) -> tuple[NDArray[np.float64], bool]:
         """Restart ZoomOut from the part of the map that keeps the orientation, and keep a restart
-        when it lowers the map's defect (reversed source samples + uncovered target samples);
-        return the map and the seed pairs still trusted."""
+        when it lowers the map's defect (reversed source samples + uncovered target samples),
+        judged on the samples (``images``: each source sample's target sample). Return the
+        functional map and whether a restart replaced it."""
         xa, xb = source.mesh.vertices, target.mesh.vertices
         na = source.mesh.vertex_normals * outward_sign(xa, source.mesh.faces)
         nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
 
         def judge(m: NDArray[np.int64]) -> tuple[float, float, NDArray[np.float64]]:
-            score = map_orientation(xa, na, xb, nb, samples, m[samples])
+            score = map_orientation(xa, na, xb, nb, samples, m)
             reversed_share = float(np.mean(score < 0))
-            return reversed_share + uncovered_share(xb, samples_b, m[samples]), reversed_share, score
+            return reversed_share + uncovered_share(xb, samples_b, m), reversed_share, score
 
-        defect, reversed_now, score = judge(out)
+        defect, reversed_now, score = judge(images)
         restarted = False
         for _ in range(self.orientation_rounds):
             if reversed_now <= self.reversed_share:
                 break
-            kept = samples[score > self.trusted_orientation]
-            best: tuple[float, float, NDArray[np.float64], NDArray[np.int64]] | None = None
+            trusted = score > self.trusted_orientation
+            best: tuple[float, float, NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]] | None = None
             for k in self.restart_k:
-                if kept.size < 3 * k:
+                if int(trusted.sum()) < 3 * k:
                     continue
-                new = restart(kept, out[kept], k)
-                judged = judge(new)
+                new_c, new_images = restart(images, trusted, k)
+                judged = judge(new_images)
                 log.debug("fmap refiner: restart at k=%d from %d of %d samples: defect %.3f -> %.3f "
-                          "(reversed %.3f -> %.3f)", k, kept.size, samples.size, defect, judged[0],
+                          "(reversed %.3f -> %.3f)", k, int(trusted.sum()), samples.size, defect, judged[0],
                           reversed_now, judged[1])
                 if best is None or judged[0] < best[0]:
-                    best = (*judged, new)
+                    best = (*judged, new_c, new_images)
             if best is None or best[0] >= defect:
                 break
-            defect, reversed_now, score, out = best
+            defect, reversed_now, score, c, images = best
             restarted = True
-        if restarted:  # pin only the seed pairs the new map agrees with (3-D, within 5% of sqrt(area))
-            near = np.linalg.norm(xb[out[pa]] - xb[pb], axis=1) <= 0.05 * np.sqrt(target.mesh.area)
-            keep = keep & near
-        return out, keep
+        return c, restarted
 
     def _initial_map(self, pa: NDArray[np.int64], pb: NDArray[np.int64], lam_a: NDArray[np.float64],
                      lam_b: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
