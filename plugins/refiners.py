@@ -137,7 +137,7 @@ class FunctionalMapRefiner:
     time_max: float = 16.0
     w_lap: float = 1.0
     sample: int = 2000
-    n_cells: int = 4
+    n_cells: int = 16
     inlier_factor: float = 0.0
     consensus: int = 300
     consensus_size: int = 4
