@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
+from threadpoolctl import threadpool_limits
+
 from hiercorr.consistency import ConsistencyParams
 from hiercorr.hookspecs import hookimpl
 from hiercorr.matching import Frames, MatchWeights, match_flat, match_trees
@@ -159,11 +161,12 @@ class HierarchicalMatcher:
         KeypointMatches
             Pairs as indices into ``source.keypoints`` and ``target.keypoints``.
         """
-        return match_trees(source.tree, target.tree, source.geodesics, target.geodesics,
-                           source.point_descriptors.values, target.point_descriptors.values,
-                           source.region_descriptors.values, target.region_descriptors.values,
-                           solver.solve, self.weights(), frames_s=_frames(source),
-                           frames_t=_frames(target))
+        with threadpool_limits(1):  # small BLAS calls: threads only cost, worst on a loaded machine
+            return match_trees(source.tree, target.tree, source.geodesics, target.geodesics,
+                               source.point_descriptors.values, target.point_descriptors.values,
+                               source.region_descriptors.values, target.region_descriptors.values,
+                               solver.solve, self.weights(), frames_s=_frames(source),
+                               frames_t=_frames(target))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -220,9 +223,10 @@ class FlatMatcher:
                          max_distortion=self.max_distortion,
                          consistency=_consistency(self.consistency, self.trust_geodesic,
                                                   self.trust_orientation, self.seed_search))
-        return match_flat(source.geodesics, target.geodesics, source.point_descriptors.values,
-                          target.point_descriptors.values, solver.solve, w, frames_s=_frames(source),
-                          frames_t=_frames(target))
+        with threadpool_limits(1):
+            return match_flat(source.geodesics, target.geodesics, source.point_descriptors.values,
+                              target.point_descriptors.values, solver.solve, w, frames_s=_frames(source),
+                              frames_t=_frames(target))
 
 
 @hookimpl

@@ -6,9 +6,18 @@ import numpy as np
 import pytest
 from conftest import icosphere
 
-from hiercorr.consistency import ConsistencyParams, consistent_seeds, pair_consensus, refine_pairs, trusted_mask
+from hiercorr.consistency import (
+    DENSE_EIGEN_BELOW,
+    ConsistencyParams,
+    consistent_seeds,
+    leading_eigenvector,
+    pair_consensus,
+    refine_pairs,
+    rematch_costs,
+    trusted_mask,
+)
 from hiercorr.errors import SolverError
-from hiercorr.orientation import keypoint_frames
+from hiercorr.orientation import keypoint_frames, triple_orientation, triple_table
 
 K = 40
 
@@ -115,3 +124,45 @@ def test_bad_pairs_are_errors(shape):
         pair_consensus(geo, geo, frames, frames, [0, 1], [0])
     with pytest.raises(SolverError, match="within the keypoints"):
         pair_consensus(geo, geo, frames, frames, [0, K], [0, 1])
+
+
+@pytest.mark.parametrize("size", [DENSE_EIGEN_BELOW - 10, DENSE_EIGEN_BELOW + 40])
+def test_leading_eigenvector_is_the_perron_vector(size):
+    rng = np.random.default_rng(size)
+    a = rng.random((size, size))
+    a = a + a.T
+    vec = leading_eigenvector(a)
+    w, v = np.linalg.eigh(a)
+    np.testing.assert_allclose(np.abs(vec), np.abs(v[:, -1]), atol=1e-10)
+    np.testing.assert_allclose(a @ vec, w[-1] * vec, atol=1e-8)
+
+
+def test_consensus_from_tables_is_the_loop_over_triangles(shape):
+    """The vectorised orientation consensus equals its definition, pair by pair."""
+    geo, frames, *_ = shape
+    rng = np.random.default_rng(2)
+    s = rng.permutation(K)[:12]
+    t = np.where(rng.random(12) < 0.7, s, rng.permutation(K)[:12])
+    _, ori = pair_consensus(geo, geo, frames, frames, s, t, 0.5)
+    _, ori_tab = pair_consensus(geo, geo, frames, frames, s, t, 0.5, triples=(triple_table(*frames),) * 2)
+    i1, i2 = np.triu_indices(12, k=1)
+    for k in range(12):
+        sel = (i1 != k) & (i2 != k)
+        ts = triple_orientation(*frames, s[k], s[i1[sel]], s[i2[sel]])
+        tt = triple_orientation(*frames, t[k], t[i1[sel]], t[i2[sel]])
+        assert ori[k] == pytest.approx(float(np.median(np.abs(ts - tt))), abs=1e-12)
+    np.testing.assert_allclose(ori_tab, ori, atol=1e-12)
+    assert ori[s == t].max() < ori[s != t].max()  # the wrong pairs disagree more
+
+
+def test_rematch_orientation_from_tables(shape):
+    geo, frames, *_ = shape
+    rows, cols = np.arange(5), np.arange(5, 15)
+    anchors = np.arange(20, 30)
+    g0, o0 = rematch_costs(geo, geo, frames, frames, rows, cols, anchors, anchors, 4)
+    g1, o1 = rematch_costs(geo, geo, frames, frames, rows, cols, anchors, anchors, 4,
+                           triples=(triple_table(*frames),) * 2)
+    np.testing.assert_allclose(o1, o0, atol=1e-12)
+    i, j, k = rows[0], anchors[0], anchors[1]
+    assert o0.shape == (5, 10) and np.all(o0 >= 0)
+    assert triple_table(*frames)[i, j, k] == pytest.approx(float(triple_orientation(*frames, i, j, k)), abs=1e-12)

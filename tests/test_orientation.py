@@ -15,6 +15,7 @@ from hiercorr.orientation import (
     outward_sign,
     pair_orientation,
     triple_orientation,
+    triple_table,
 )
 
 
@@ -153,3 +154,15 @@ def test_prepared_shape_carries_frames_through_save_and_load(tmp_path):
         replace(shape, normals=None)
     bare = replace(shape, directions=None, normals=None)  # a shape without frames still works
     assert not bare.has_orientation
+
+
+def test_triple_table_is_every_triple_orientation(sphere_kp):
+    mesh, kp = sphere_kp
+    g, n = _sphere_frames(mesh.vertices, mesh.faces, kp)
+    tab = triple_table(g, n)
+    i = np.arange(kp.size)
+    np.testing.assert_allclose(tab, triple_orientation(g, n, i[:, None, None], i[None, :, None], i[None, None, :]),
+                               atol=1e-14)
+    assert tab[0, 1, 2] > 0.5  # the counter-clockwise triangle of the test above
+    np.testing.assert_allclose(tab, -tab.transpose(0, 2, 1), atol=1e-14)  # antisymmetric
+    np.testing.assert_allclose(tab, tab.transpose(1, 2, 0), atol=1e-14)  # cyclic

@@ -29,16 +29,27 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
 from .errors import SolverError
-from .orientation import triple_orientation
+from .orientation import triple_table
 
-__all__ = ["ConsistencyParams", "consistent_seeds", "pair_consensus", "trusted_mask", "rematch_costs",
+__all__ = ["ConsistencyParams", "DENSE_EIGEN_BELOW", "leading_eigenvector", "consistent_seeds", "pair_consensus", "trusted_mask", "rematch_costs",
            "refine_pairs"]
 
 log = logging.getLogger(__name__)
 
 Frames = tuple[NDArray[np.float64], NDArray[np.float64]]
+Tables = tuple[NDArray[np.float64], NDArray[np.float64]]
+"""The triple orientations of each shape's keypoints, :func:`hiercorr.orientation.triple_table`
+of the source's and of the target's frames."""
+
+
+def _tables(frames_s: Frames | None, frames_t: Frames | None, triples: Tables | None) -> Tables | None:
+    """The triple tables of both shapes (None without frames); ``triples`` when given."""
+    if frames_s is None or frames_t is None:
+        return None
+    return triples if triples is not None else (triple_table(*frames_s), triple_table(*frames_t))
 
 
 @dataclass(frozen=True)
@@ -93,8 +104,8 @@ def _check(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], src: NDArray[
 
 
 def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, frames_t: Frames | None,
-                   src: ArrayLike, tgt: ArrayLike, quantile: float = 0.5,
-                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+                   src: ArrayLike, tgt: ArrayLike, quantile: float = 0.5, *,
+                   triples: Tables | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """How much each matched pair disagrees with all the others.
 
     Parameters
@@ -107,6 +118,8 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
         Matched pairs.
     quantile : float
         The quantile of the distortions taken (0.5: the median).
+    triples : Tables, optional
+        The frames' triple tables, if already computed (:func:`hiercorr.orientation.triple_table`).
 
     Returns
     -------
@@ -126,19 +139,19 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
         diff = np.abs(gs[np.ix_(s, s)] - gt[np.ix_(t, t)])
         np.fill_diagonal(diff, np.nan)
         geo = np.nanquantile(diff, quantile, axis=1)
-    if m >= 3 and frames_s is not None and frames_t is not None:
+    tab = _tables(frames_s, frames_t, triples)
+    if m >= 3 and tab is not None:
         i1, i2 = np.triu_indices(m, k=1)
-        for k in range(m):
-            sel = (i1 != k) & (i2 != k)
-            ts = triple_orientation(*frames_s, s[k], s[i1[sel]], s[i2[sel]])
-            tt = triple_orientation(*frames_t, t[k], t[i1[sel]], t[i2[sel]])
-            ori[k] = float(np.quantile(np.abs(ts - tt), quantile))
+        d = np.abs(tab[0][s[:, None], s[i1], s[i2]] - tab[1][t[:, None], t[i1], t[i2]])  # (m, P)
+        k = np.arange(m)[:, None]
+        sel = (i1[None, :] != k) & (i2[None, :] != k)  # (m, P): triangles without pair k
+        ori = np.quantile(d[sel].reshape(m, -1), quantile, axis=1)
     return geo, ori
 
 
 def _greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], vec: NDArray[np.float64],
-            dist_ok: NDArray[np.bool_], frames_s: Frames | None, frames_t: Frames | None,
-            max_orientation: float, n_check: int = 12) -> NDArray[np.int64]:
+            dist_ok: NDArray[np.bool_], tab: Tables | None, max_orientation: float,
+            n_check: int = 12) -> NDArray[np.int64]:
     """Greedy discretisation of a spectral-matching vector: one-to-one, pairwise consistent in
     geodesics, and (with frames) each new pair's mean orientation distortion over triangles
     with the first ``n_check`` chosen pairs at most ``max_orientation``."""
@@ -148,11 +161,11 @@ def _greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], vec: NDArray[n
     for a in order:
         if not alive[a]:
             continue
-        if frames_s is not None and frames_t is not None and len(chosen) >= 2:
+        if tab is not None and len(chosen) >= 2:
             c = np.asarray(chosen[:n_check])
             i1, i2 = np.triu_indices(c.size, k=1)
-            ts = triple_orientation(*frames_s, cand_s[a], cand_s[c[i1]], cand_s[c[i2]])
-            tt = triple_orientation(*frames_t, cand_t[a], cand_t[c[i1]], cand_t[c[i2]])
+            ts = tab[0][cand_s[a], cand_s[c[i1]], cand_s[c[i2]]]
+            tt = tab[1][cand_t[a], cand_t[c[i1]], cand_t[c[i2]]]
             if float(np.abs(ts - tt).mean()) > max_orientation:
                 alive[a] = False
                 continue
@@ -161,20 +174,50 @@ def _greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], vec: NDArray[n
     return np.asarray(chosen, dtype=np.int64)
 
 
-def _orientation_agreement(frames_s: Frames, frames_t: Frames, s: NDArray[np.int64], t: NDArray[np.int64]) -> float:
+def _orientation_agreement(tab: Tables, s: NDArray[np.int64], t: NDArray[np.int64]) -> float:
     """Mean of T_s * T_t over all triples of the pairs: > 0 direct, < 0 a mirror image."""
     if s.size < 3:
         return 0.0
-    i, j, k = (x.reshape(-1) for x in np.meshgrid(*(np.arange(s.size),) * 3, indexing="ij"))
-    sel = (i < j) & (j < k)
-    ts = triple_orientation(*frames_s, s[i[sel]], s[j[sel]], s[k[sel]])
-    tt = triple_orientation(*frames_t, t[i[sel]], t[j[sel]], t[k[sel]])
-    return float(np.mean(ts * tt))
+    ts = tab[0][np.ix_(s, s, s)]
+    tt = tab[1][np.ix_(t, t, t)]
+    i, j = np.triu_indices(s.size, k=1)
+    upper = np.arange(s.size)[None, :] > j[:, None]  # (C(m, 2), m): the triples i < j < k
+    return float(np.mean((ts[i, j] * tt[i, j])[upper]))
+
+
+DENSE_EIGEN_BELOW = 64
+"""Spectral matching takes the leading eigenvector by a full ``eigh`` below this many
+candidates, by ARPACK (Lanczos from the all-ones vector, to machine precision) from there: one
+vector of a ~400 x 400 matrix in ~2 ms instead of every vector in ~40-600 ms (issue 13)."""
+
+
+def leading_eigenvector(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The unit eigenvector of the largest eigenvalue of a symmetric matrix, deterministically.
+
+    Parameters
+    ----------
+    a : (P, P) float64
+        Symmetric.
+
+    Returns
+    -------
+    (P,) float64
+        Up to sign (callers of a nonnegative matrix take ``abs``, the Perron vector).
+    """
+    p = a.shape[0]
+    if p >= DENSE_EIGEN_BELOW:
+        try:
+            _, vec = eigsh(a, k=1, which="LA", v0=np.ones(p), tol=0.0)
+            return np.asarray(vec[:, 0], dtype=np.float64)
+        except ArpackNoConvergence:  # pragma: no cover (a near-degenerate top eigenvalue)
+            log.debug("ARPACK did not converge on a %d x %d spectral-matching matrix; using eigh", p, p)
+    return np.linalg.eigh(a)[1][:, -1]
 
 
 def consistent_seeds(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, frames_t: Frames | None,
                      cand_s: ArrayLike, cand_t: ArrayLike, prior: ArrayLike, sigma: float,
-                     max_orientation: float = 0.3) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+                     max_orientation: float = 0.3, *, triples: Tables | None = None,
+                     ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """A large set of candidate pairs that agree with each other in geodesics and orientation.
 
     Spectral matching: ``W[a, b] = max(0, 1 - |g_s[i_a, i_b] - g_t[j_a, j_b]| / (2 sigma))``
@@ -195,6 +238,8 @@ def consistent_seeds(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None
         Geodesic tolerance (unit-area units).
     max_orientation : float
         Orientation tolerance of the greedy step.
+    triples : Tables, optional
+        The frames' triple tables, if already computed.
 
     Returns
     -------
@@ -211,17 +256,15 @@ def consistent_seeds(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None
     compat = np.where(clash, 0.0, np.maximum(0.0, 1.0 - dist / (2.0 * sigma)))
     dist_ok = (dist <= 2.0 * sigma) & ~clash
     np.fill_diagonal(compat, np.asarray(prior, dtype=np.float64))
-    oriented = frames_s is not None and frames_t is not None
+    tab = _tables(frames_s, frames_t, triples)
     active = np.ones(cs.size, dtype=bool)
-    for _ in range(2 if oriented else 1):
+    for _ in range(2 if tab is not None else 1):
         idx = np.flatnonzero(active)
         if idx.size < 3:
             break
-        _, vecs = np.linalg.eigh(compat[np.ix_(idx, idx)])
-        vec = np.abs(vecs[:, -1])  # the Perron vector of a nonnegative matrix has one sign
-        pick = idx[_greedy(cs[idx], ct[idx], vec, dist_ok[np.ix_(idx, idx)], frames_s, frames_t,
-                           max_orientation)]
-        if not oriented or _orientation_agreement(frames_s, frames_t, cs[pick], ct[pick]) >= 0:  # type: ignore[arg-type]
+        vec = np.abs(leading_eigenvector(compat[np.ix_(idx, idx)]))  # the Perron vector has one sign
+        pick = idx[_greedy(cs[idx], ct[idx], vec, dist_ok[np.ix_(idx, idx)], tab, max_orientation)]
+        if tab is None or _orientation_agreement(tab, cs[pick], ct[pick]) >= 0:
             return cs[pick], ct[pick]
         log.debug("seed set of %d pairs is a mirror image; searching again without it", pick.size)
         active[pick] = False
@@ -235,9 +278,11 @@ def trusted_mask(geodesic: ArrayLike, orientation: ArrayLike, params: Consistenc
 
 def rematch_costs(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], frames_s: Frames | None,
                   frames_t: Frames | None, rows: NDArray[np.int64], cols: NDArray[np.int64],
-                  anchors_s: NDArray[np.int64], anchors_t: NDArray[np.int64], n_near: int,
-                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+                  anchors_s: NDArray[np.int64], anchors_t: NDArray[np.int64], n_near: int, *,
+                  triples: Tables | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Distortion of every candidate pair (rows x cols) against the trusted anchor pairs.
+
+    ``triples``: the frames' triple tables, if already computed.
 
     Returns
     -------
@@ -249,15 +294,16 @@ def rematch_costs(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], frames
     """
     geo = np.abs(geo_s[np.ix_(rows, anchors_s)][:, None, :] - geo_t[np.ix_(cols, anchors_t)][None, :, :]).mean(axis=2)
     ori = np.zeros_like(geo)
-    if frames_s is None or frames_t is None or anchors_s.size < 2:
+    tab = _tables(frames_s, frames_t, triples)
+    if tab is None or anchors_s.size < 2:
         return geo, ori
     for a, i in enumerate(rows):
         d = geo_s[i, anchors_s]
         near = np.lexsort((anchors_s, np.round(d, 9)))[: max(n_near, 2)]
         i1, i2 = np.triu_indices(near.size, k=1)
         p1, p2 = near[i1], near[i2]
-        ts = triple_orientation(*frames_s, i, anchors_s[p1], anchors_s[p2])  # (p,)
-        tt = triple_orientation(*frames_t, cols[:, None], anchors_t[p1][None, :], anchors_t[p2][None, :])
+        ts = tab[0][i, anchors_s[p1], anchors_s[p2]]  # (p,)
+        tt = tab[1][cols[:, None], anchors_t[p1][None, :], anchors_t[p2][None, :]]  # (m, p)
         ori[a] = np.abs(tt - ts[None, :]).mean(axis=1)
     return geo, ori
 
@@ -282,7 +328,7 @@ def _candidates(ds: NDArray[np.float64], dt: NDArray[np.float64], s: NDArray[np.
 
 def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, frames_t: Frames | None,
                  desc_s: ArrayLike, desc_t: ArrayLike, src: ArrayLike, tgt: ArrayLike,
-                 params: ConsistencyParams, scale: float = 1.0,
+                 params: ConsistencyParams, scale: float = 1.0, *, triples: Tables | None = None,
                  ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]]:
     """Drop the pairs that disagree with the consensus, re-match the rest, cover the shape.
 
@@ -305,6 +351,9 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
     params : ConsistencyParams
     scale : float
         Descriptor distances are divided by it.
+    triples : Tables, optional
+        The frames' triple tables (:func:`hiercorr.orientation.triple_table`), if already
+        computed; every orientation the step reads comes from them.
 
     Returns
     -------
@@ -319,19 +368,20 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
     ds, dt = np.asarray(desc_s, dtype=np.float64), np.asarray(desc_t, dtype=np.float64)
     s, t = np.asarray(src, dtype=np.int64).reshape(-1), np.asarray(tgt, dtype=np.int64).reshape(-1)
     _check(gs, gt, s, t)
+    tab = _tables(frames_s, frames_t, triples)  # every triple orientation, once
     hypotheses = [(s, t)]  # the matcher's own pairs ...
     if params.seeds:  # ... and the seed set of the spectral search
         cand_s, cand_t, prior = _candidates(ds, dt, s, t, params.n_descriptor, scale)
         hypotheses.append(consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior,
-                                           params.max_geodesic, params.max_orientation))
+                                           params.max_geodesic, params.max_orientation, triples=tab))
     best, best_score = None, (-1, 0.0)
     for seed_s, seed_t in hypotheses:
-        out = _grow(gs, gt, frames_s, frames_t, ds, dt, s, t, seed_s, seed_t, params, scale)
+        out = _grow(gs, gt, frames_s, frames_t, ds, dt, s, t, seed_s, seed_t, params, scale, tab)
         if out is None:
             continue
         # the larger consistent answer wins (a consensus criterion, as in RANSAC); of two as
         # large, the one with the lower mean distortion (in units of the tolerances)
-        g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1], params.quantile)
+        g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1], params.quantile, triples=tab)
         score = (out[0].size, -float(np.mean(g) / params.max_geodesic + np.mean(o) / params.max_orientation))
         if score > best_score:
             best, best_score = out, score
@@ -344,16 +394,15 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
 def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | None, frames_t: Frames | None,
           ds: NDArray[np.float64], dt: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64],
           seed_s: NDArray[np.int64], seed_t: NDArray[np.int64], params: ConsistencyParams, scale: float,
-          ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]] | None:
+          tab: Tables | None = None) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]] | None:
     """Trust the seeds that agree with the others, then re-match the rest against them."""
     if seed_s.size == 0:
         return None
-    geo, ori = pair_consensus(gs, gt, frames_s, frames_t, seed_s, seed_t, params.quantile)
+    geo, ori = pair_consensus(gs, gt, frames_s, frames_t, seed_s, seed_t, params.quantile, triples=tab)
     trust = trusted_mask(geo, ori, params)
     if trust.sum() < 3:
         return None
-    if frames_s is not None and frames_t is not None and \
-            _orientation_agreement(frames_s, frames_t, seed_s[trust], seed_t[trust]) < 0:
+    if tab is not None and _orientation_agreement(tab, seed_s[trust], seed_t[trust]) < 0:
         return None  # a mirror image as a whole: consistent in geodesics, flipped in orientation
     # the matcher's trusted pairs first (in their order), then the seeds it did not find
     seed_s, seed_t = seed_s[trust], seed_t[trust]
@@ -370,7 +419,7 @@ def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | N
         cols = np.setdiff1d(np.arange(gt.shape[0]), out_t)
         if rows.size == 0 or cols.size == 0:
             break
-        g, o = rematch_costs(gs, gt, frames_s, frames_t, rows, cols, out_s, out_t, params.n_near)
+        g, o = rematch_costs(gs, gt, frames_s, frames_t, rows, cols, out_s, out_t, params.n_near, triples=tab)
         desc = np.linalg.norm(ds[rows][:, None, :] - dt[cols][None, :, :], axis=2) / float(scale)
         c = g + params.orientation_weight * o + params.descriptor_weight * desc
         r, k = linear_sum_assignment(c)

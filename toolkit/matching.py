@@ -35,7 +35,7 @@ from scipy.spatial.distance import cdist
 from .consistency import ConsistencyParams, refine_pairs
 from .errors import SolverError
 from .iqp import IQPProblem, IQPSolution, candidate_mask
-from .orientation import orientation_channels, triple_orientation
+from .orientation import triple_orientation, triple_table
 from .results import Correspondences, KeypointMatches
 from .tree import DecompositionTree, TreeNode
 
@@ -290,7 +290,9 @@ def reference_pairs(geo_rows: ArrayLike, center: int, anchors_rows: ArrayLike, a
 
 
 def orientation_costs(frames_rows: Frames, frames_cols: Frames, rows: ArrayLike, cols: ArrayLike,
-                      refs_rows: ArrayLike, refs_cols: ArrayLike, weight: float) -> NDArray[np.float64] | None:
+                      refs_rows: ArrayLike, refs_cols: ArrayLike, weight: float, *,
+                      triples: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+                      ) -> NDArray[np.float64] | None:
     """Linear orientation consistency of candidate pairs against pairs of matched anchors.
 
     A candidate (t_i, s_j) and two anchor pairs (a, b), (a', b') form a triangle on each shape;
@@ -307,6 +309,9 @@ def orientation_costs(frames_rows: Frames, frames_cols: Frames, rows: ArrayLike,
     refs_rows, refs_cols : (r,), (r,) array_like of int
         Matched reference pairs (:func:`reference_pairs`).
     weight : float
+    triples : (k_r, k_r, k_r), (k_c, k_c, k_c) float64, optional
+        :func:`hiercorr.orientation.triple_table` of the row and the column frames, if
+        already computed.
 
     Returns
     -------
@@ -317,23 +322,51 @@ def orientation_costs(frames_rows: Frames, frames_cols: Frames, rows: ArrayLike,
     rc = np.asarray(refs_cols, dtype=np.int64).reshape(-1)
     if weight <= 0 or rr.size < 2:
         return None
-    i1, i2 = np.triu_indices(rr.size, k=1)
     r = np.asarray(rows, dtype=np.int64).reshape(-1)
     c = np.asarray(cols, dtype=np.int64).reshape(-1)
+    if triples is not None:
+        return _orientation_costs(triples, r, c, rr, rc, weight)
+    i1, i2 = np.triu_indices(rr.size, k=1)
     tr = triple_orientation(*frames_rows, r[:, None], rr[i1][None, :], rr[i2][None, :])  # (n, p)
     tc = triple_orientation(*frames_cols, c[:, None], rc[i1][None, :], rc[i2][None, :])  # (m, p)
     return weight * np.abs(tr[:, None, :] - tc[None, :, :]).mean(axis=2)
 
 
-def _orientation_terms(frames_rows: Frames | None, frames_cols: Frames | None, rows: NDArray[np.int64],
+def _orientation_costs(tables: tuple[NDArray[np.float64], NDArray[np.float64]], rows: NDArray[np.int64],
+                       cols: NDArray[np.int64], refs_rows: NDArray[np.int64], refs_cols: NDArray[np.int64],
+                       weight: float) -> NDArray[np.float64] | None:
+    """:func:`orientation_costs` on the row and column triple tables."""
+    rr = np.asarray(refs_rows, dtype=np.int64).reshape(-1)
+    rc = np.asarray(refs_cols, dtype=np.int64).reshape(-1)
+    if weight <= 0 or rr.size < 2:
+        return None
+    i1, i2 = np.triu_indices(rr.size, k=1)
+    r = np.asarray(rows, dtype=np.int64).reshape(-1)
+    c = np.asarray(cols, dtype=np.int64).reshape(-1)
+    tr = tables[0][r[:, None], rr[i1][None, :], rr[i2][None, :]]  # (n, p)
+    tc = tables[1][c[:, None], rc[i1][None, :], rc[i2][None, :]]  # (m, p)
+    return weight * np.abs(tr[:, None, :] - tc[None, :, :]).mean(axis=2)
+
+
+def _orientation_terms(tables: tuple[NDArray[np.float64], NDArray[np.float64]] | None, rows: NDArray[np.int64],
                        cols: NDArray[np.int64], refs: tuple[NDArray[np.int64], NDArray[np.int64]],
                        weight: float, n_rows: int) -> dict:
-    """IQP keyword arguments of the orientation channels (empty when orientation is off)."""
-    if frames_rows is None or frames_cols is None or weight <= 0 or refs[0].size == 0:
+    """IQP keyword arguments of the orientation channels (empty when orientation is off):
+    :func:`hiercorr.orientation.orientation_channels` read from the triple tables."""
+    if tables is None or weight <= 0 or refs[0].size == 0:
         return {}
-    return {"orient_a": orientation_channels(*frames_rows, refs[0], rows),
-            "orient_b": orientation_channels(*frames_cols, refs[1], cols),
+    ra, ca = refs[0][:, None, None], refs[1][:, None, None]
+    return {"orient_a": tables[0][ra, rows[None, :, None], rows[None, None, :]],
+            "orient_b": tables[1][ca, cols[None, :, None], cols[None, None, :]],
             "orient_weight": quadratic_weight(weight, n_rows)}
+
+
+def _triple_tables(frames_s: Frames | None, frames_t: Frames | None,
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """The triple tables of both shapes (None without both frames), computed once a match."""
+    if frames_s is None or frames_t is None:
+        return None
+    return triple_table(*frames_s), triple_table(*frames_t)
 
 
 def _add(a: NDArray[np.float64] | None, b: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
@@ -473,9 +506,10 @@ def _leaf_pairs(kp_s: NDArray[np.int64], kp_t: NDArray[np.int64], geo_s: NDArray
                 geo_t: NDArray[np.float64], point_s: NDArray[np.float64], point_t: NDArray[np.float64],
                 w: MatchWeights, scale: float, log_: _SolveLog, what: str,
                 anchors: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
-                frames: tuple[Frames | None, Frames | None] = (None, None), center: int = -1,
+                tables: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None, center: int = -1,
                 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
-    """Eq. 13 between keypoint sets ``kp_s``/``kp_t``; returns matched keypoint ids and costs."""
+    """Eq. 13 between keypoint sets ``kp_s``/``kp_t``; returns matched keypoint ids and costs.
+    ``tables``: the source's and the target's triple tables (None: no orientation terms)."""
     a_s, a_t = anchors if anchors is not None else (np.zeros(0, np.int64), np.zeros(0, np.int64))
     ref_s, ref_t = (reference_pairs(geo_s, center, a_s, a_t, w.n_references) if center >= 0 and a_s.size
                     else (np.zeros(0, np.int64), np.zeros(0, np.int64)))
@@ -485,15 +519,15 @@ def _leaf_pairs(kp_s: NDArray[np.int64], kp_t: NDArray[np.int64], geo_s: NDArray
         pr, pc = (point_s, point_t) if source_rows else (point_t, point_s)
         gr, gc = (geo_s, geo_t) if source_rows else (geo_t, geo_s)
         ar, ac = (a_s, a_t) if source_rows else (a_t, a_s)
-        fr, fc = frames if source_rows else frames[::-1]
+        tab = None if tables is None else (tables if source_rows else (tables[1], tables[0]))
         rr, rc = (ref_s, ref_t) if source_rows else (ref_t, ref_s)
         extra = anchor_costs(gr, gc, r, c, ar, ac, w.anchor_weight)
-        if fr is not None and fc is not None:
-            extra = _add(extra, orientation_costs(fr, fc, r, c, rr, rc, w.orientation_weight))
+        if tab is not None:
+            extra = _add(extra, _orientation_costs(tab, r, c, rr, rc, w.orientation_weight))
         return leaf_problem(pr[r], pc[c], gr[np.ix_(r, r)], gc[np.ix_(c, c)],
                             alpha=quadratic_weight(w.leaf_alpha, min(r.size, c.size)),
                             beta=w.leaf_beta, scale=scale, n_candidates=w.n_candidates, extra=extra,
-                            orientation=_orientation_terms(fr, fc, r, c, (rr, rc), w.orientation_weight,
+                            orientation=_orientation_terms(tab, r, c, (rr, rc), w.orientation_weight,
                                                            min(r.size, c.size)))
 
     si, ti, problem = _oriented_solve(log_, build, kp_s.size, kp_t.size, what)
@@ -511,6 +545,7 @@ def _drop_outliers(src: NDArray[np.int64], tgt: NDArray[np.int64], geo_s: NDArra
 def _result(parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], int]],
             geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], w: MatchWeights,
             log_: _SolveLog, frames: tuple[Frames | None, Frames | None] = (None, None),
+            tables: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
             points: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
             point_scale: float = 1.0) -> KeypointMatches:
     if parts:
@@ -536,7 +571,7 @@ def _result(parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.f
     src, tgt, lvl, cost = src[good], tgt[good], lvl[good], cost[good]
     if w.consistency is not None and points is not None:
         s2, t2, kept, c2 = refine_pairs(geo_s, geo_t, frames[0], frames[1], points[0], points[1], src, tgt,
-                                        w.consistency, scale=point_scale)
+                                        w.consistency, scale=point_scale, triples=tables)
         trusted = np.isin(src, s2[kept])
         lvl = np.concatenate([lvl[trusted], np.full(int((~kept).sum()), -1, dtype=np.int64)])
         cost = np.concatenate([cost[trusted], c2[~kept]])
@@ -604,6 +639,10 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
     _check_inputs(gt, pt, rt, "target")
     region_scale, point_scale = _scales(rs, rt, ps, pt, weights.normalize_descriptors)
     log_ = _SolveLog(solve)
+    # every triple orientation of each shape, once: the IQPs' orientation terms and the
+    # consistency step read them (issue 13)
+    tables = (_triple_tables(frames_s, frames_t)
+              if weights.orientation_weight > 0 or weights.consistency is not None else None)
     parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], int]] = []
     none = np.zeros(0, dtype=np.int64)
     stack: list[tuple[TreeNode, TreeNode, NDArray[np.int64], NDArray[np.int64]]] = [
@@ -618,7 +657,7 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
                 scope = tree_t.nodes[scope.parent] if scope.parent >= 0 else scope
             s, t, c = _leaf_pairs(ns.keypoints, scope.keypoints, gs, gt, ps, pt, weights, point_scale,
                                   log_, f"leaves {ns.id}/{nt.id}", anchors=(a_s, a_t),
-                                  frames=(frames_s, frames_t), center=ns.medoid)
+                                  tables=tables if weights.orientation_weight > 0 else None, center=ns.medoid)
             parts.append((s, t, c, ns.level))
             continue
         cs, ct = tree_s.children(ns), tree_t.children(nt)
@@ -633,15 +672,14 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
             mc = np.array([x.medoid for x in c], dtype=np.int64)
             extra = anchor_costs(gr, gc, mr, mc, ar, ac, weights.anchor_weight)
             # orientation references: the two nodes matched here are an anchor pair themselves
-            fr, fc = (frames_s, frames_t) if source_rows else (frames_t, frames_s)
+            tab = None if tables is None else (tables if source_rows else (tables[1], tables[0]))
             orient: dict = {}
-            if fr is not None and fc is not None and weights.orientation_weight > 0:
+            if tab is not None and weights.orientation_weight > 0:
                 cr, cc = (ns.medoid, nt.medoid) if source_rows else (nt.medoid, ns.medoid)
                 refs = reference_pairs(gr, cr, np.concatenate([[cr], ar]), np.concatenate([[cc], ac]),
                                        weights.n_references)
-                extra = _add(extra, orientation_costs(fr, fc, mr, mc, *refs, weights.orientation_weight))
-                orient = _orientation_terms(fr, fc, mr, mc, refs, weights.orientation_weight,
-                                            min(len(r), len(c)))
+                extra = _add(extra, _orientation_costs(tab, mr, mc, *refs, weights.orientation_weight))
+                orient = _orientation_terms(tab, mr, mc, refs, weights.orientation_weight, min(len(r), len(c)))
             return internal_problem(
                 np.stack([x.descriptor for x in r]), np.stack([x.descriptor for x in c]),
                 np.array([x.area for x in r]), np.array([x.area for x in c]), dr, dc,
@@ -655,7 +693,7 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
         # push in reverse so that pairs come out in child order
         for a, b in reversed(list(zip(si.tolist(), ti.tolist()))):
             stack.append((cs[a], ct[b], new_s, new_t))
-    return _result(parts, gs, gt, weights, log_, (frames_s, frames_t), (ps, pt), point_scale)
+    return _result(parts, gs, gt, weights, log_, (frames_s, frames_t), tables, (ps, pt), point_scale)
 
 
 def match_flat(geo_s: ArrayLike, geo_t: ArrayLike, point_s: ArrayLike, point_t: ArrayLike,
@@ -692,4 +730,5 @@ def match_flat(geo_s: ArrayLike, geo_t: ArrayLike, point_s: ArrayLike, point_t: 
         return _result([], gs, gt, weights, log_)
     s, t, c = _leaf_pairs(np.arange(gs.shape[0]), np.arange(gt.shape[0]), gs, gt, ps, pt, weights,
                           scale, log_, "whole shapes")
-    return _result([(s, t, c, 0)], gs, gt, weights, log_, (frames_s, frames_t), (ps, pt), scale)
+    tables = _triple_tables(frames_s, frames_t) if weights.consistency is not None else None
+    return _result([(s, t, c, 0)], gs, gt, weights, log_, (frames_s, frames_t), tables, (ps, pt), scale)

@@ -33,6 +33,7 @@ __all__ = [
     "keypoint_frames",
     "pair_orientation",
     "triple_orientation",
+    "triple_table",
     "orientation_channels",
 ]
 
@@ -202,6 +203,34 @@ def triple_orientation(directions: ArrayLike, normals: ArrayLike, x: ArrayLike, 
     """
     return (pair_orientation(directions, normals, x, y, z) + pair_orientation(directions, normals, y, z, x)
             + pair_orientation(directions, normals, z, x, y)) / 3.0
+
+
+def triple_table(directions: ArrayLike, normals: ArrayLike) -> NDArray[np.float64]:
+    """Every triple orientation of k keypoints at once: ``table[x, y, z] = T(x, y, z)``.
+
+    The same numbers as :func:`triple_orientation` (to rounding), as one batched product
+    ``o_p(q, q') = g[p, q] . (g[p, q'] x n_p)`` and two transposes, so that code that reads
+    many triples (the consistency step, the IQP channels) pays one table instead of many
+    small cross products.
+
+    Parameters
+    ----------
+    directions : (k, k, 3) array_like of float
+        From :func:`keypoint_frames`.
+    normals : (k, 3) array_like of float
+
+    Returns
+    -------
+    (k, k, k) float64
+        Antisymmetric under swapping any two indices, invariant under a cyclic shift.
+    """
+    g = np.asarray(directions, dtype=np.float64)
+    n = np.asarray(normals, dtype=np.float64)
+    o = np.matmul(g, np.cross(g, n[:, None, :]).transpose(0, 2, 1))  # (k, k, k): o[p, q, q']
+    t = o + o.transpose(2, 0, 1)  # o_x(y, z) + o_y(z, x)
+    t += o.transpose(1, 2, 0)  # + o_z(x, y)
+    t /= 3.0
+    return t
 
 
 def orientation_channels(directions: ArrayLike, normals: ArrayLike, refs: ArrayLike,
