@@ -137,8 +137,7 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
     ori = np.zeros(m)
     if m >= 2:
         diff = np.abs(gs[np.ix_(s, s)] - gt[np.ix_(t, t)])
-        np.fill_diagonal(diff, np.nan)
-        geo = np.nanquantile(diff, quantile, axis=1)
+        geo = np.quantile(diff[~np.eye(m, dtype=bool)].reshape(m, m - 1), quantile, axis=1)  # l != k
     tab = _tables(frames_s, frames_t, triples)
     if m >= 3 and tab is not None:
         i1, i2 = np.triu_indices(m, k=1)
@@ -178,8 +177,8 @@ def _orientation_agreement(tab: Tables, s: NDArray[np.int64], t: NDArray[np.int6
     """Mean of T_s * T_t over all triples of the pairs: > 0 direct, < 0 a mirror image."""
     if s.size < 3:
         return 0.0
-    ts = tab[0][np.ix_(s, s, s)]
-    tt = tab[1][np.ix_(t, t, t)]
+    ts = tab[0].take(s, axis=0).take(s, axis=1).take(s, axis=2)
+    tt = tab[1].take(t, axis=0).take(t, axis=1).take(t, axis=2)
     i, j = np.triu_indices(s.size, k=1)
     upper = np.arange(s.size)[None, :] > j[:, None]  # (C(m, 2), m): the triples i < j < k
     return float(np.mean((ts[i, j] * tt[i, j])[upper]))
@@ -374,19 +373,22 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
         cand_s, cand_t, prior = _candidates(ds, dt, s, t, params.n_descriptor, scale)
         hypotheses.append(consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior,
                                            params.max_geodesic, params.max_orientation, triples=tab))
-    best, best_score = None, (-1, 0.0)
-    for seed_s, seed_t in hypotheses:
-        out = _grow(gs, gt, frames_s, frames_t, ds, dt, s, t, seed_s, seed_t, params, scale, tab)
-        if out is None:
-            continue
-        # the larger consistent answer wins (a consensus criterion, as in RANSAC); of two as
-        # large, the one with the lower mean distortion (in units of the tolerances)
-        g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1], params.quantile, triples=tab)
-        score = (out[0].size, -float(np.mean(g) / params.max_geodesic + np.mean(o) / params.max_orientation))
-        if score > best_score:
-            best, best_score = out, score
-    if best is None:  # too few pairs to form a consensus: leave the matcher's answer alone
+    outs = [out for out in (_grow(gs, gt, frames_s, frames_t, ds, dt, s, t, seed_s, seed_t, params, scale, tab)
+                            for seed_s, seed_t in hypotheses) if out is not None]
+    if not outs:  # too few pairs to form a consensus: leave the matcher's answer alone
         return s, t, np.ones(s.size, dtype=bool), np.zeros(s.size)
+    # the larger consistent answer wins (a consensus criterion, as in RANSAC); of two as large,
+    # the one with the lower mean distortion (in units of the tolerances), the first on a tie.
+    # The distortion is only computed where it decides (issue 13: it is the step's dearest part)
+    size = max(out[0].size for out in outs)
+    tied = [out for out in outs if out[0].size == size]
+    best = tied[0]
+    if any(not (np.array_equal(o[0], best[0]) and np.array_equal(o[1], best[1])) for o in tied[1:]):
+        spread = []
+        for out in tied:
+            g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1], params.quantile, triples=tab)
+            spread.append(float(np.mean(g) / params.max_geodesic + np.mean(o) / params.max_orientation))
+        best = tied[int(np.argmin(spread))]
     log.debug("consistency: kept %d of %d pairs, %d in all", int(best[2].sum()), s.size, best[0].size)
     return best
 
