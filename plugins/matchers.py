@@ -87,6 +87,11 @@ class HierarchicalMatcher:
         A leaf match takes the target's keypoints from the region this many levels above the
         matched target node: 0 is the paper's method (the node itself); 1 (the parent) lets a
         source region that spans two target regions still find all its keypoints.
+    leaf_margin : float
+        With ``leaf_scope > 0``, a leaf match keeps of that region only the target keypoints
+        within this geodesic distance (unit-area units) of the matched target node's own
+        keypoints: the node and its neighbourhood (issue 13). 0 keeps the whole region (the
+        matcher before issue 13).
     orientation_weight : float
         Weight of the surface-orientation terms (issue 11) in the IQPs of Eq. 10 and 13 and
         against the anchors: what tells the left leg from the right one; 0 is the paper's
@@ -120,6 +125,7 @@ class HierarchicalMatcher:
     max_distortion: float = 0.0
     anchor_weight: float = 1.0
     leaf_scope: int = 1
+    leaf_margin: float = 0.1
     orientation_weight: float = 1.0
     n_references: int = 8
     consistency: bool = True
@@ -132,6 +138,7 @@ class HierarchicalMatcher:
         check_float(self.name, "orientation_weight", self.orientation_weight, low=0.0)
         check_int(self.name, "n_references", self.n_references, low=1)
         check_int(self.name, "leaf_scope", self.leaf_scope, low=0)
+        check_float(self.name, "leaf_margin", self.leaf_margin, low=0.0)
         check_float(self.name, "alpha", self.alpha, low=0.0)
         check_float(self.name, "beta", self.beta, low=0.0)
         check_float(self.name, "gamma", self.gamma, low=0.0)
@@ -147,7 +154,8 @@ class HierarchicalMatcher:
                             n_candidates=self.n_candidates,
                             normalize_descriptors=self.normalize_descriptors,
                             max_distortion=self.max_distortion, anchor_weight=self.anchor_weight,
-                            leaf_scope=self.leaf_scope, orientation_weight=self.orientation_weight,
+                            leaf_scope=self.leaf_scope, leaf_margin=self.leaf_margin,
+                            orientation_weight=self.orientation_weight,
                             n_references=self.n_references,
                             consistency=_consistency(self.consistency, self.trust_geodesic,
                                                      self.trust_orientation, self.seed_search))

@@ -385,6 +385,7 @@ def test_matcher_plugins_are_registered_and_match(name):
     ("flat", {"max_distortion": -0.1}, "max_distortion"),
     ("hierarchical", {"orientation_weight": -1.0}, "orientation_weight"),
     ("hierarchical", {"n_references": 0}, "n_references"),
+    ("hierarchical", {"leaf_margin": -0.1}, "leaf_margin"),
     ("hierarchical", {"consistency": "yes"}, "consistency"),
     ("flat", {"trust_geodesic": -0.1}, "trust_geodesic"),
     ("flat", {"trust_orientation": float("nan")}, "trust_orientation"),
@@ -455,3 +456,25 @@ def test_a_rotated_copy_keeps_and_a_mirrored_copy_changes_the_answer(mirror_rota
     assert _offset(target, mirrored_positions, mir) < 0.02
     assert np.mean(mir.source == mir.target) < 0.5
     assert len(mir) >= 0.6 * len(rot)
+
+
+# -- issue 13: the leaf's target neighbourhood --------------------------------------------------
+@pytest.mark.parametrize("margin, columns", [(0.0, 11), (1e9, 11), (2.0, None)])
+def test_leaf_margin_keeps_the_matched_node_and_its_neighbourhood(margin, columns):
+    src, tgt, perm = permuted_pair(3)
+    solver = _registry_solver("exact")
+    shapes = []
+
+    def solve(problem):
+        shapes.append(problem.shape)
+        return solver.solve(problem)
+
+    w = MatchWeights(alpha=1.0, beta=1.0, gamma=1.0, leaf_alpha=1.0, leaf_beta=1.0, n_candidates=None,
+                     leaf_scope=1, leaf_margin=margin)
+    res = match_trees(src.tree, tgt.tree, src.geo, tgt.geo, src.wks, tgt.wks, src.hks, tgt.hks, solve, w)
+    np.testing.assert_array_equal(res.pairs.target, perm[res.pairs.source])
+    leaf_cols = [m for _, m in shapes[1:]]  # the first IQP is the root's (Eq. 10)
+    if columns is not None:  # the scope is the parent, the root: every target keypoint
+        assert leaf_cols == [columns] * 3
+    else:  # clusters ~5 apart, 0.5 wide: only the matched cluster is within 2 of itself
+        assert sorted(leaf_cols) == [3, 4, 4]

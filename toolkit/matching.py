@@ -429,6 +429,10 @@ class MatchWeights:
         A leaf match looks for the target's keypoints in the region this many levels above
         the matched target node (0: the node itself, the paper's method; 1: its parent, so a
         source region that spans two target regions still finds its keypoints).
+    leaf_margin : float
+        With ``leaf_scope > 0``, keep of the scope only the target keypoints within this
+        geodesic distance of the matched target node's own keypoints (unit-area units): the
+        node and its neighbourhood, not a whole half of the shape. 0 keeps the whole scope.
     orientation_weight : float
         Weight of the orientation terms (issue 11): the IQP channels of Eq. 10/13 (divided by
         ``n - 1`` like ``alpha``) and the linear :func:`orientation_costs` against the anchors.
@@ -452,6 +456,7 @@ class MatchWeights:
     max_distortion: float = 0.0
     anchor_weight: float = 0.0
     leaf_scope: int = 0
+    leaf_margin: float = 0.0
     orientation_weight: float = 0.0
     n_references: int = 8
     consistency: ConsistencyParams | None = None
@@ -655,7 +660,10 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
             scope = nt
             for _ in range(weights.leaf_scope):
                 scope = tree_t.nodes[scope.parent] if scope.parent >= 0 else scope
-            s, t, c = _leaf_pairs(ns.keypoints, scope.keypoints, gs, gt, ps, pt, weights, point_scale,
+            kp_t = scope.keypoints
+            if weights.leaf_margin > 0 and scope is not nt:
+                kp_t = kp_t[gt[np.ix_(kp_t, nt.keypoints)].min(axis=1) <= weights.leaf_margin]
+            s, t, c = _leaf_pairs(ns.keypoints, kp_t, gs, gt, ps, pt, weights, point_scale,
                                   log_, f"leaves {ns.id}/{nt.id}", anchors=(a_s, a_t),
                                   tables=tables if weights.orientation_weight > 0 else None, center=ns.medoid)
             parts.append((s, t, c, ns.level))
