@@ -34,8 +34,8 @@ from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 from .errors import SolverError
 from .orientation import triple_table
 
-__all__ = ["ConsistencyParams", "DENSE_EIGEN_BELOW", "leading_eigenvector", "consistent_seeds", "pair_consensus", "trusted_mask", "rematch_costs",
-           "refine_pairs"]
+__all__ = ["ConsistencyParams", "DENSE_EIGEN_BELOW", "leading_eigenvector", "consistent_seeds", "pair_consensus",
+           "trusted_mask", "rematch_costs", "refine_pairs"]
 
 log = logging.getLogger(__name__)
 
