@@ -16,6 +16,7 @@ from hiercorr.orientation import (
     outward_sign,
     pair_orientation,
     triple_orientation,
+    triple_table,
 )
 
 
@@ -187,3 +188,15 @@ def test_map_orientation_keeps_an_isometry_and_flips_a_mirror_twin():
     assert np.all(score[x > 0.3] > 0.9) and np.all(score[x < -0.3] < -0.9)
     with pytest.raises(OrientationError, match="equal length"):
         map_orientation(v, normals, moved, moved_normals, samples, samples[:-1])
+
+
+def test_triple_table_is_every_triple_orientation(sphere_kp):
+    mesh, kp = sphere_kp
+    g, n = _sphere_frames(mesh.vertices, mesh.faces, kp)
+    tab = triple_table(g, n)
+    i = np.arange(kp.size)
+    np.testing.assert_allclose(tab, triple_orientation(g, n, i[:, None, None], i[None, :, None], i[None, None, :]),
+                               atol=1e-14)
+    assert tab[0, 1, 2] > 0.5  # the counter-clockwise triangle of the test above
+    np.testing.assert_allclose(tab, -tab.transpose(0, 2, 1), atol=1e-14)  # antisymmetric
+    np.testing.assert_allclose(tab, tab.transpose(1, 2, 0), atol=1e-14)  # cyclic
