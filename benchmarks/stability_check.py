@@ -2,7 +2,9 @@
 significant digits, matched against the same null shape, must give nearly the same answer.
 
 Prints, for the default matcher and the previous default (orientation and consistency off), the
-error of both answers and the share of the correspondences of the first found by the second.
+error of both answers and the share of the correspondences of the first found by the second; and,
+where the result has a dense map, how far apart the two dense maps put each source vertex (3-D,
+x sqrt(area) of the target): their mean and the share of vertices within 0.01.
 
 Run: ``.venv/bin/python benchmarks/stability_check.py --pairs wolf1:wolf0 cat1:cat0``.
 """
@@ -38,7 +40,8 @@ def main() -> None:
     ap.add_argument("--pairs", nargs="+", default=["wolf1:wolf0", "cat1:cat0"])
     args = ap.parse_args()
     variants = {"default": {}, "previous default": {"matching": {"orientation_weight": 0.0, "consistency": False}}}
-    print("| pair | method | error | error (moved) | M | M (moved) | pairs kept |\n|---|---|---|---|---|---|---|")
+    print("| pair | method | error | error (moved) | M | M (moved) | pairs kept | dense maps apart (mean) "
+          "| dense within 0.01 |\n|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for pair in args.pairs:
             s, t = pair.split(":")
@@ -49,16 +52,21 @@ def main() -> None:
             for label, cfg in variants.items():
                 pipe = Pipeline(cfg)
                 target = pipe.prepare(tgt)
-                out = []
-                for mesh in (src, moved):
-                    out.append(pipe.match(mesh, target).correspondences)
+                results = [pipe.match(mesh, target) for mesh in (src, moved)]
+                out = [r.correspondences for r in results]
+                dense = "| - | - |"
+                if results[0].dense is not None and results[1].dense is not None:
+                    pts = target.original.vertices
+                    apart = np.linalg.norm(pts[results[0].dense] - pts[results[1].dense], axis=1)
+                    apart /= np.sqrt(target.original.area)
+                    dense = f"| {apart.mean():.4f} | {np.mean(apart <= 0.01):.2f} |"
                 n_src = read_mesh(src).n_vertices
                 errs = [evaluate(target.original, c.source, c.target, np.arange(n_src), target_symmetry=sym,
                                  method="heat").mean_error_normalized for c in out]
                 a = {(int(x), int(y)) for x, y in zip(out[0].source, out[0].target)}
                 b = {(int(x), int(y)) for x, y in zip(out[1].source, out[1].target)}
                 print(f"| {pair} | {label} | {errs[0]:.4f} | {errs[1]:.4f} | {len(a)} | {len(b)} | "
-                      f"{len(a & b) / max(len(a), 1):.2f} |", flush=True)
+                      f"{len(a & b) / max(len(a), 1):.2f} {dense}", flush=True)
 
 
 if __name__ == "__main__":

@@ -90,8 +90,10 @@ class HierarchicalMatcher:
     leaf_margin : float
         With ``leaf_scope > 0``, a leaf match keeps of that region only the target keypoints
         within this geodesic distance (unit-area units) of the matched target node's own
-        keypoints: the node and its neighbourhood (issue 13). 0 keeps the whole region (the
-        matcher before issue 13).
+        keypoints: the node and its neighbourhood (issue 13). 0 (the default) keeps the whole
+        region; 0.1 proves every leaf IQP of the shared TOSCA sets optimal and matches TOPKIDS
+        27x faster, but with the refinement the whole pipeline's error is 5-10% higher on every
+        shared set (docs/benchmarks.md, "Third session").
     orientation_weight : float
         Weight of the surface-orientation terms (issue 11) in the IQPs of Eq. 10 and 13 and
         against the anchors: what tells the left leg from the right one; 0 is the paper's
@@ -125,7 +127,7 @@ class HierarchicalMatcher:
     max_distortion: float = 0.0
     anchor_weight: float = 1.0
     leaf_scope: int = 1
-    leaf_margin: float = 0.1
+    leaf_margin: float = 0.0
     orientation_weight: float = 1.0
     n_references: int = 8
     consistency: bool = True
