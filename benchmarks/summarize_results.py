@@ -1,6 +1,7 @@
 """Summarise ``hiercorr bench`` results: per manifest and method, the mean Eq. 14 error, the
 share of correspondences within 0.05 and beyond 0.25 x sqrt(area), M, the dense-map error, the
-median matching and refinement times, and how many pairs had an IQP left unproven.
+median matching and refinement times, and how many pairs had an IQP left unproven. Rows of peer
+methods (``pyfm``: dense maps only) are left to ``benchmarks/dense_report.py``.
 
     python benchmarks/summarize_results.py OUT/results.jsonl [...]
 """
@@ -19,7 +20,7 @@ def main(paths: list[str]) -> None:
     for path in paths:
         for line in open(path):
             row = json.loads(line)
-            if row.get("status") == "ok" and "method" in row:
+            if row.get("status") == "ok" and "method" in row and "errors_normalised" in row:
                 groups[(row["manifest"], row["method"])].append(row)
     print("| set | method | pairs | mean | share < 0.05 | share > 0.25 | M | dense mean | "
           "median matching s | median refine s | pairs with an unproven IQP |")
