@@ -3,8 +3,9 @@
 ``none`` is the paper's output (no dense map). ``fmap`` (the default) fits a functional map on
 the prepared spectra with the matched keypoint pairs as landmark constraints (heat kernels
 centred at each landmark, in the spectral basis, plus Laplacian commutativity), then grows it
-by ZoomOut on farthest-point samples of both shapes, and reads the final point-to-point map
-once for every working-mesh vertex of the source. Its constants and the experiment that chose
+by ZoomOut on evenly spread samples of both shapes; when part of that map reverses the
+surface's orientation (a region sent onto its mirror twin), ZoomOut restarts from the part that
+keeps it; the final point-to-point map is read once for every working-mesh vertex of the source. Its constants and the experiment that chose
 them: docs/paper-reading.md, "Issue 12".
 """
 
@@ -123,8 +124,8 @@ class FunctionalMapRefiner:
         Samples whose orientation score exceeds this seed the restart.
     restart_k : tuple of int
         Basis sizes of the functional maps fitted, by least squares, to the map on the trusted
-        samples before ZoomOut runs again, one restart each (the one that reverses least is
-        kept): small, so that the trusted part decides the whole shape (a large basis can fit
+        samples before ZoomOut runs again, one restart each (the one with the smallest defect
+        is kept): small, so that the trusted part decides the whole shape (a large basis can fit
         the reversed region separately and keeps it). Neither size alone repairs every pair.
     """
 
