@@ -3,7 +3,9 @@
 A torus grid of n vertices and its re-indexed, rigidly moved twin (the exact map is known),
 100 Laplace-Beltrami eigenpairs each, 60 exact seed pairs. Peak memory is the largest
 allocation tracked by tracemalloc (numpy reports its buffers to it) during ``refine``; the
-spectra themselves (n x 100 float64 each) are inputs and not counted. One BLAS thread.
+spectra themselves (n x 100 float64 each) are inputs and not counted. One BLAS thread. The
+second session's refiner (no orientation restarts, 4 extraction cells) is timed in the same
+process as the baseline of the ratio.
 
     .venv/bin/python benchmarks/bench_refine.py --sizes 10000 50000
 """
@@ -48,8 +50,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", nargs="+", type=int, default=[10000, 50000])
     args = ap.parse_args()
-    print("| working vertices | refine s | peak extra memory MB | mean error (unit area) |")
-    print("|---|---|---|---|")
+    print("| working vertices | refine s | second session's refiner s | ratio | peak extra memory MB | mean error (unit area) |")
+    print("|---|---|---|---|---|---|")
     for n in args.sizes:
         target = torus(n)
         perm = np.random.default_rng(0).permutation(target.n_vertices)
@@ -63,15 +65,20 @@ def main() -> None:
         matches = KeypointMatches(Correspondences(np.arange(kp_t.size), np.arange(kp_t.size),
                                                   z.astype(np.int64), z))
         ref = FunctionalMapRefiner()
+        base = FunctionalMapRefiner(orientation_rounds=0, n_cells=4)
         ref.refine(a, b, matches)  # warm-up (imports, caches)
+        times: dict[str, float] = {}
+        for label, r in (("default", ref), ("base", base), ("default", ref), ("base", base)):
+            t0 = time.perf_counter()
+            out = r.refine(a, b, matches)
+            times[label] = min(times.get(label, np.inf), time.perf_counter() - t0)
         tracemalloc.start()
-        t0 = time.perf_counter()
         out = ref.refine(a, b, matches)
-        secs = time.perf_counter() - t0
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         err = float(np.linalg.norm(target.vertices[out] - target.vertices[perm], axis=1).mean())
-        print(f"| {target.n_vertices} | {secs:.2f} | {peak / 2**20:.0f} | {err:.4f} |", flush=True)
+        print(f"| {target.n_vertices} | {times['default']:.2f} | {times['base']:.2f} | "
+              f"{times['default'] / times['base']:.2f} | {peak / 2**20:.0f} | {err:.4f} |", flush=True)
 
 
 if __name__ == "__main__":

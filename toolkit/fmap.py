@@ -182,9 +182,11 @@ def nearest_rows(query: NDArray[np.float64], base: NDArray[np.float64]) -> NDArr
     """Index of the nearest row of ``base`` for every row of ``query`` (exact, Euclidean).
 
     Brute force in blocks of :data:`NN_CHUNK` queries through one matrix product each:
-    ``|q - b|^2 = |q|^2 - 2 q.b + |b|^2``. In the 30-100 dimensions of a spectral embedding
-    this is 2-5x faster than scipy's cKDTree (cat1 -> cat0 at 10k vertices, same run:
-    docs/paper-reading.md, "Issue 12").
+    ``|q - b|^2 = |q|^2 - 2 q.b + |b|^2``, in float32 (exact up to the float32 rounding of
+    near-ties). In the 30-100 dimensions of a spectral embedding this is 2-5x faster than
+    scipy's cKDTree (cat1 -> cat0 at 10k vertices, same run: docs/paper-reading.md, "Issue 12"),
+    and float32 makes the refiner 1.65x faster than float64 with the same dense error on tosca
+    horse5 and centaur2 (docs/paper-reading.md, "Issue 12, third session").
 
     Parameters
     ----------
@@ -195,8 +197,8 @@ def nearest_rows(query: NDArray[np.float64], base: NDArray[np.float64]) -> NDArr
     -------
     (q,) int64
     """
-    q = np.asarray(query, dtype=np.float64)
-    b = np.asarray(base, dtype=np.float64)
+    q = np.asarray(query, dtype=np.float32)
+    b = np.asarray(base, dtype=np.float32)
     if q.ndim != 2 or b.ndim != 2 or q.shape[1] != b.shape[1] or b.shape[0] == 0:
         raise FunctionalMapError(f"query (q, k) and base (b, k) with b >= 1 expected, got {q.shape} and {b.shape}")
     bb = np.einsum("ij,ij->i", b, b)
@@ -343,8 +345,8 @@ def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
         Target vertices.
     """
     ka, kb = fmap.shape
-    emb = phi_a[:, :ka]
-    base = phi_b[:, :kb] @ fmap.T
+    emb = np.asarray(phi_a[:, :ka], dtype=np.float32)
+    base = np.asarray(phi_b[:, :kb] @ fmap.T, dtype=np.float32)
     best = nearest_rows(emb, base[samples_b])
     return local_nearest_rows(emb, base, candidates, best)
 
