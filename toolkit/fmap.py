@@ -19,6 +19,7 @@ nearest-neighbour distances.
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -178,7 +179,7 @@ NN_CHUNK = 1024
 floats)."""
 
 
-def nearest_rows(query: NDArray[np.float64], base: NDArray[np.float64]) -> NDArray[np.int64]:
+def nearest_rows(query: NDArray[np.floating[Any]], base: NDArray[np.floating[Any]]) -> NDArray[np.int64]:
     """Index of the nearest row of ``base`` for every row of ``query`` (exact, Euclidean).
 
     Brute force in blocks of :data:`NN_CHUNK` queries through one matrix product each:
@@ -190,8 +191,8 @@ def nearest_rows(query: NDArray[np.float64], base: NDArray[np.float64]) -> NDArr
 
     Parameters
     ----------
-    query : (q, k) float64
-    base : (b, k) float64
+    query : (q, k) float32 or float64
+    base : (b, k) float32 or float64
 
     Returns
     -------
@@ -209,14 +210,14 @@ def nearest_rows(query: NDArray[np.float64], base: NDArray[np.float64]) -> NDArr
     return out
 
 
-def local_nearest_rows(query: NDArray[np.float64], base: NDArray[np.float64],
+def local_nearest_rows(query: NDArray[np.floating[Any]], base: NDArray[np.floating[Any]],
                        candidates: NDArray[np.int64], start: NDArray[np.int64]) -> NDArray[np.int64]:
     """For every query row, the nearest base row among a short candidate list.
 
     Parameters
     ----------
-    query : (q, k) float64
-    base : (b, k) float64
+    query : (q, k) float32 or float64
+    base : (b, k) float32 or float64
     candidates : (c, w) int64
         Candidate lists (rows of ``base``), padded with -1.
     start : (q,) int64
