@@ -127,6 +127,11 @@ class FunctionalMapRefiner:
         samples before ZoomOut runs again, one restart each (the one with the smallest defect
         is kept): small, so that the trusted part decides the whole shape (a large basis can fit
         the reversed region separately and keeps it). Neither size alone repairs every pair.
+    adjoint : bool
+        Read point-to-point maps in ZoomOut's adjoint form (rows of ``Phi_a`` against rows of
+        ``Phi_b C^T``); False reads the direct form (rows of ``Phi_a C`` against ``Phi_b``), the
+        second session's refiner, measured worse on whole shapes (4x on good seeds) and on
+        partial ones too (docs/paper-reading.md, "Issue 12, third session").
     """
 
     name: ClassVar[str] = "fmap"
@@ -147,6 +152,7 @@ class FunctionalMapRefiner:
     reversed_share: float = 0.05
     trusted_orientation: float = 0.5
     restart_k: tuple[int, ...] = (4, 6)
+    adjoint: bool = True
 
     def __post_init__(self) -> None:
         owner = f"refiner {self.name!r}"
@@ -167,6 +173,7 @@ class FunctionalMapRefiner:
         check_float(owner, "reversed_share", self.reversed_share, low=0.0, high=1.0)
         check_float(owner, "trusted_orientation", self.trusted_orientation, low=-1.0, high=1.0)
         object.__setattr__(self, "restart_k", check_int_tuple(owner, "restart_k", self.restart_k, low=1))
+        check_bool(owner, "adjoint", self.adjoint)
         if self.k_final < self.k_init:
             from hiercorr.errors import ConfigError
 
@@ -201,8 +208,8 @@ class FunctionalMapRefiner:
 
             def grow(c: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
                 """ZoomOut on the samples: the final C and each source sample's target sample."""
-                c = zoomout(c, phi_a[samp_a], phi_b[samp_b], kf, self.step)
-                return c, samp_b[pointwise_map(c, phi_a[samp_a], phi_b[samp_b])]
+                c = zoomout(c, phi_a[samp_a], phi_b[samp_b], kf, self.step, adjoint=self.adjoint)
+                return c, samp_b[pointwise_map(c, phi_a[samp_a], phi_b[samp_b], self.adjoint)]
 
             def restart(images: NDArray[np.int64], trusted: NDArray[np.bool_],
                         k: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
@@ -215,7 +222,7 @@ class FunctionalMapRefiner:
             if self.orientation_rounds > 0:
                 c, restarted = self._orientation_rounds(source, target, samp_a, samp_b, c, images, restart)
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
-            out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand)
+            out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
         if restarted:  # trust only the seed pairs the new map agrees with (3-D, within 5% of sqrt(area))
             xb = target.mesh.vertices
             keep = keep & (np.linalg.norm(xb[out[pa]] - xb[pb], axis=1) <= 0.05 * np.sqrt(target.mesh.area))

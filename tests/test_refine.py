@@ -363,3 +363,15 @@ def test_uncovered_share_sees_a_map_that_is_not_onto(fixture):
     assert 0.4 < uncovered_share(pts, samples, folded) < 0.6
     with pytest.raises(FunctionalMapError, match="target samples"):
         uncovered_share(pts, samples[:1], samples)
+
+
+def test_the_adjoint_and_direct_forms_agree_for_an_orthogonal_map_only():
+    from hiercorr.fmap import pointwise_map
+
+    rng = np.random.default_rng(4)
+    phi_a, phi_b = rng.standard_normal((300, 8)), rng.standard_normal((200, 8))
+    q, _ = np.linalg.qr(rng.standard_normal((8, 8)))
+    assert np.array_equal(pointwise_map(q, phi_a, phi_b), pointwise_map(q, phi_a, phi_b, adjoint=False))
+    slanted = q @ np.diag(np.linspace(0.2, 1.0, 8))  # a partial shape's map shrinks directions
+    assert np.array_equal(pointwise_map(slanted, phi_a, phi_b, adjoint=False), nearest_rows(phi_a @ slanted, phi_b))
+    assert not np.array_equal(pointwise_map(slanted, phi_a, phi_b), pointwise_map(slanted, phi_a, phi_b, adjoint=False))

@@ -277,7 +277,7 @@ def candidate_lists(points: NDArray[np.float64], samples: NDArray[np.int64],
 
 
 def pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
-                  phi_b: NDArray[np.float64]) -> NDArray[np.int64]:
+                  phi_b: NDArray[np.float64], adjoint: bool = True) -> NDArray[np.int64]:
     """The point-to-point map of a functional map: row i of ``phi_a`` to its nearest row of
     ``phi_b @ C.T`` (the adjoint form, see the module docstring).
 
@@ -288,6 +288,9 @@ def pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
         Source basis at the query vertices (only the first ka columns are read).
     phi_b : (b, >=kb) float64
         Target basis at the candidate vertices.
+    adjoint : bool
+        False: the direct form, rows of ``phi_a @ C`` against the rows of ``phi_b`` (the two
+        agree when ``C`` is orthogonal).
 
     Returns
     -------
@@ -295,6 +298,8 @@ def pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
         Indices into the rows of ``phi_b``.
     """
     ka, kb = fmap.shape
+    if not adjoint:
+        return nearest_rows(phi_a[:, :ka] @ fmap, phi_b[:, :kb])
     return nearest_rows(phi_a[:, :ka], phi_b[:, :kb] @ fmap.T)
 
 
@@ -323,7 +328,8 @@ def functional_map_from_pointwise(phi_a: NDArray[np.float64], phi_b_mapped: NDAr
 
 
 def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
-                          samples_b: NDArray[np.int64], candidates: NDArray[np.int64]) -> NDArray[np.int64]:
+                          samples_b: NDArray[np.int64], candidates: NDArray[np.int64],
+                          adjoint: bool = True) -> NDArray[np.int64]:
     """Point-to-point map of a functional map, searched coarse to fine: each query row of
     ``phi_a`` finds its nearest target sample in the embedding ``phi_b @ C.T``, then its nearest
     target vertex among that sample's candidate list (:func:`candidate_lists`).
@@ -339,6 +345,8 @@ def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
         Target samples (rows of ``phi_b``).
     candidates : (s, w) int64
         Per sample, target vertices to compare (-1 padded).
+    adjoint : bool
+        As for :func:`pointwise_map`.
 
     Returns
     -------
@@ -346,14 +354,19 @@ def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
         Target vertices.
     """
     ka, kb = fmap.shape
-    emb = np.asarray(phi_a[:, :ka], dtype=np.float32)
-    base = np.asarray(phi_b[:, :kb] @ fmap.T, dtype=np.float32)
+    if adjoint:
+        emb = np.asarray(phi_a[:, :ka], dtype=np.float32)
+        base = np.asarray(phi_b[:, :kb] @ fmap.T, dtype=np.float32)
+    else:
+        emb = np.asarray(phi_a[:, :ka] @ fmap, dtype=np.float32)
+        base = np.asarray(phi_b[:, :kb], dtype=np.float32)
     best = nearest_rows(emb, base[samples_b])
     return local_nearest_rows(emb, base, candidates, best)
 
 
 def zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
-            k_final: int, step: int, weights: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+            k_final: int, step: int, weights: NDArray[np.float64] | None = None,
+            adjoint: bool = True) -> NDArray[np.float64]:
     """ZoomOut: grow a square functional map from its size to ``k_final`` by ``step``.
 
     Each iteration reads the point-to-point map of the current ``C`` between the two samples
@@ -372,6 +385,8 @@ def zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArra
         >= 1.
     weights : (sa,) float64, optional
         Area weights of the source samples.
+    adjoint : bool
+        As for :func:`pointwise_map`.
 
     Returns
     -------
@@ -387,7 +402,7 @@ def zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArra
     k = c.shape[0]
     while k < k_final:
         k = min(k + max(int(step), 1), k_final)
-        t = pointwise_map(c, phi_a, phi_b)
+        t = pointwise_map(c, phi_a, phi_b, adjoint)
         c = functional_map_from_pointwise(phi_a[:, :k], phi_b[t, :k], weights)
     return c
 
