@@ -35,7 +35,7 @@ from .errors import SolverError
 from .orientation import triple_table
 
 __all__ = ["ConsistencyParams", "DENSE_EIGEN_BELOW", "leading_eigenvector", "consistent_seeds", "pair_consensus",
-           "trusted_mask", "rematch_costs", "refine_pairs"]
+           "trusted_mask", "rematch_costs", "refine_pairs", "triple_tables"]
 
 log = logging.getLogger(__name__)
 
@@ -45,8 +45,9 @@ Tables = tuple[NDArray[np.float64], NDArray[np.float64]]
 of the source's and of the target's frames."""
 
 
-def _tables(frames_s: Frames | None, frames_t: Frames | None, triples: Tables | None) -> Tables | None:
-    """The triple tables of both shapes (None without frames); ``triples`` when given."""
+def triple_tables(frames_s: Frames | None, frames_t: Frames | None, triples: Tables | None = None) -> Tables | None:
+    """The triple tables of both shapes (None without both frames), computed once a match;
+    ``triples`` when given."""
     if frames_s is None or frames_t is None:
         return None
     return triples if triples is not None else (triple_table(*frames_s), triple_table(*frames_t))
@@ -138,7 +139,7 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
     if m >= 2:
         diff = np.abs(gs[np.ix_(s, s)] - gt[np.ix_(t, t)])
         geo = np.quantile(diff[~np.eye(m, dtype=bool)].reshape(m, m - 1), quantile, axis=1)  # l != k
-    tab = _tables(frames_s, frames_t, triples)
+    tab = triple_tables(frames_s, frames_t, triples)
     if m >= 3 and tab is not None:
         i1, i2 = np.triu_indices(m, k=1)
         d = np.abs(tab[0][s[:, None], s[i1], s[i2]] - tab[1][t[:, None], t[i1], t[i2]])  # (m, P)
@@ -255,7 +256,7 @@ def consistent_seeds(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None
     compat = np.where(clash, 0.0, np.maximum(0.0, 1.0 - dist / (2.0 * sigma)))
     dist_ok = (dist <= 2.0 * sigma) & ~clash
     np.fill_diagonal(compat, np.asarray(prior, dtype=np.float64))
-    tab = _tables(frames_s, frames_t, triples)
+    tab = triple_tables(frames_s, frames_t, triples)
     active = np.ones(cs.size, dtype=bool)
     for _ in range(2 if tab is not None else 1):
         idx = np.flatnonzero(active)
@@ -293,7 +294,7 @@ def rematch_costs(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], frames
     """
     geo = np.abs(geo_s[np.ix_(rows, anchors_s)][:, None, :] - geo_t[np.ix_(cols, anchors_t)][None, :, :]).mean(axis=2)
     ori = np.zeros_like(geo)
-    tab = _tables(frames_s, frames_t, triples)
+    tab = triple_tables(frames_s, frames_t, triples)
     if tab is None or anchors_s.size < 2:
         return geo, ori
     for a, i in enumerate(rows):
@@ -367,7 +368,7 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
     ds, dt = np.asarray(desc_s, dtype=np.float64), np.asarray(desc_t, dtype=np.float64)
     s, t = np.asarray(src, dtype=np.int64).reshape(-1), np.asarray(tgt, dtype=np.int64).reshape(-1)
     _check(gs, gt, s, t)
-    tab = _tables(frames_s, frames_t, triples)  # every triple orientation, once
+    tab = triple_tables(frames_s, frames_t, triples)  # every triple orientation, once
     hypotheses = [(s, t)]  # the matcher's own pairs ...
     if params.seeds:  # ... and the seed set of the spectral search
         cand_s, cand_t, prior = _candidates(ds, dt, s, t, params.n_descriptor, scale)

@@ -32,10 +32,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.distance import cdist
 
-from .consistency import ConsistencyParams, refine_pairs
+from .consistency import ConsistencyParams, refine_pairs, triple_tables
 from .errors import SolverError
 from .iqp import IQPProblem, IQPSolution, candidate_mask
-from .orientation import triple_orientation, triple_table
+from .orientation import triple_orientation
 from .results import Correspondences, KeypointMatches
 from .tree import DecompositionTree, TreeNode
 
@@ -361,14 +361,6 @@ def _orientation_terms(tables: tuple[NDArray[np.float64], NDArray[np.float64]] |
             "orient_weight": quadratic_weight(weight, n_rows)}
 
 
-def _triple_tables(frames_s: Frames | None, frames_t: Frames | None,
-                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-    """The triple tables of both shapes (None without both frames), computed once a match."""
-    if frames_s is None or frames_t is None:
-        return None
-    return triple_table(*frames_s), triple_table(*frames_t)
-
-
 def _add(a: NDArray[np.float64] | None, b: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
     if a is None:
         return b
@@ -646,7 +638,7 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
     log_ = _SolveLog(solve)
     # every triple orientation of each shape, once: the IQPs' orientation terms and the
     # consistency step read them (issue 13)
-    tables = (_triple_tables(frames_s, frames_t)
+    tables = (triple_tables(frames_s, frames_t)
               if weights.orientation_weight > 0 or weights.consistency is not None else None)
     parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], int]] = []
     none = np.zeros(0, dtype=np.int64)
@@ -738,5 +730,5 @@ def match_flat(geo_s: ArrayLike, geo_t: ArrayLike, point_s: ArrayLike, point_t: 
         return _result([], gs, gt, weights, log_)
     s, t, c = _leaf_pairs(np.arange(gs.shape[0]), np.arange(gt.shape[0]), gs, gt, ps, pt, weights,
                           scale, log_, "whole shapes")
-    tables = _triple_tables(frames_s, frames_t) if weights.consistency is not None else None
+    tables = triple_tables(frames_s, frames_t) if weights.consistency is not None else None
     return _result([(s, t, c, 0)], gs, gt, weights, log_, (frames_s, frames_t), tables, (ps, pt), scale)
