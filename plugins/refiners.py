@@ -127,6 +127,18 @@ class FunctionalMapRefiner:
         samples before ZoomOut runs again, one restart each (the one with the smallest defect
         is kept): small, so that the trusted part decides the whole shape (a large basis can fit
         the reversed region separately and keeps it). Neither size alone repairs every pair.
+    mirror_restarts : bool
+        Also restart from the samples whose orientation is reversed (score <
+        ``-trusted_orientation``): the hypothesis that the seed is mostly a whole-shape mirror
+        (the symmetric ambiguity of a bilaterally symmetric shape, which the SHREC'10 protocol
+        accepts). The defect then counts the minority orientation, ``min(reversed, 1 -
+        reversed)``, so a clean mirror map beats a map half on each side. False: only
+        orientation-keeping restarts, judged by the reversed share (the third session's refiner).
+    restart_judge_k : int
+        The restarts are grown by ZoomOut to this basis size and compared there; only the best
+        one is grown on to ``k_final`` and judged against the current map (ZoomOut's cost per
+        iteration grows with the basis size, so judging small takes about a third of the time).
+        0 (or >= ``k_final``) grows every restart to ``k_final``, as the third session did.
     adjoint : bool
         Read point-to-point maps in ZoomOut's adjoint form (rows of ``Phi_a`` against rows of
         ``Phi_b C^T``); False reads the direct form (rows of ``Phi_a C`` against ``Phi_b``), the
@@ -152,6 +164,8 @@ class FunctionalMapRefiner:
     reversed_share: float = 0.05
     trusted_orientation: float = 0.5
     restart_k: tuple[int, ...] = (4, 6)
+    mirror_restarts: bool = True
+    restart_judge_k: int = 40
     adjoint: bool = True
 
     def __post_init__(self) -> None:
@@ -173,6 +187,8 @@ class FunctionalMapRefiner:
         check_float(owner, "reversed_share", self.reversed_share, low=0.0, high=1.0)
         check_float(owner, "trusted_orientation", self.trusted_orientation, low=-1.0, high=1.0)
         object.__setattr__(self, "restart_k", check_int_tuple(owner, "restart_k", self.restart_k, low=1))
+        check_bool(owner, "mirror_restarts", self.mirror_restarts)
+        check_int(owner, "restart_judge_k", self.restart_judge_k, low=0)
         check_bool(owner, "adjoint", self.adjoint)
         if self.k_final < self.k_init:
             from hiercorr.errors import ConfigError
@@ -206,21 +222,22 @@ class FunctionalMapRefiner:
             samp_a = grid_sample(source.mesh.vertices, self.sample)
             samp_b = grid_sample(target.mesh.vertices, self.sample)
 
-            def grow(c: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-                """ZoomOut on the samples: the final C and each source sample's target sample."""
-                c = zoomout(c, phi_a[samp_a], phi_b[samp_b], kf, self.step, adjoint=self.adjoint)
+            def grow(c: NDArray[np.float64], to: int = kf) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+                """ZoomOut on the samples up to size ``to``: C and each source sample's target sample."""
+                c = zoomout(c, phi_a[samp_a], phi_b[samp_b], max(to, c.shape[0]), self.step, adjoint=self.adjoint)
                 return c, samp_b[pointwise_map(c, phi_a[samp_a], phi_b[samp_b], self.adjoint)]
 
             def restart(images: NDArray[np.int64], trusted: NDArray[np.bool_],
                         k: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
                 k = min(k, kf)
                 src = samp_a[trusted]
-                return grow(functional_map_from_pointwise(phi_a[src, :k], phi_b[images[trusted], :k]))
+                judge_k = self.restart_judge_k if 0 < self.restart_judge_k < kf else kf
+                return grow(functional_map_from_pointwise(phi_a[src, :k], phi_b[images[trusted], :k]), judge_k)
 
             c, images = grow(fit(keep))
             restarted = False
             if self.orientation_rounds > 0:
-                c, restarted = self._orientation_rounds(source, target, samp_a, samp_b, c, images, restart)
+                c, restarted = self._orientation_rounds(source, target, samp_a, samp_b, c, images, restart, grow)
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
             out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
         if restarted:  # trust only the seed pairs the new map agrees with (3-D, within 5% of sqrt(area))
@@ -233,7 +250,8 @@ class FunctionalMapRefiner:
     def _orientation_rounds(self, source: "PreparedShape", target: "PreparedShape", samples: NDArray[np.int64],
                             samples_b: NDArray[np.int64], c: NDArray[np.float64], images: NDArray[np.int64],
                             restart: Callable[[NDArray[np.int64], NDArray[np.bool_], int],
-                                              tuple[NDArray[np.float64], NDArray[np.int64]]]
+                                              tuple[NDArray[np.float64], NDArray[np.int64]]],
+                            finish: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.int64]]]
                             ) -> tuple[NDArray[np.float64], bool]:
         """Restart ZoomOut from the part of the map that keeps the orientation, and keep a restart
         when it lowers the map's defect (reversed source samples + uncovered target samples),
@@ -244,27 +262,36 @@ class FunctionalMapRefiner:
         nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
 
         def judge(m: NDArray[np.int64]) -> tuple[float, float, NDArray[np.float64]]:
+            """(defect, share of samples on the minority orientation, orientation scores)."""
             score = map_orientation(xa, na, xb, nb, samples, m)
-            reversed_share = float(np.mean(score < 0))
-            return reversed_share + uncovered_share(xb, samples_b, m), reversed_share, score
+            wrong = float(np.mean(score < 0))
+            if self.mirror_restarts:
+                wrong = min(wrong, 1.0 - wrong)
+            return wrong + uncovered_share(xb, samples_b, m), wrong, score
 
         defect, reversed_now, score = judge(images)
         restarted = False
         for _ in range(self.orientation_rounds):
             if reversed_now <= self.reversed_share:
                 break
-            trusted = score > self.trusted_orientation
+            seeds = [score > self.trusted_orientation]
+            if self.mirror_restarts:
+                seeds.append(score < -self.trusted_orientation)
             best: tuple[float, float, NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]] | None = None
-            for k in self.restart_k:
-                if int(trusted.sum()) < 3 * k:
-                    continue
-                new_c, new_images = restart(images, trusted, k)
-                judged = judge(new_images)
-                log.debug("fmap refiner: restart at k=%d from %d of %d samples: defect %.3f -> %.3f "
-                          "(reversed %.3f -> %.3f)", k, int(trusted.sum()), samples.size, defect, judged[0],
-                          reversed_now, judged[1])
-                if best is None or judged[0] < best[0]:
-                    best = (*judged, new_c, new_images)
+            for trusted in seeds:
+                for k in self.restart_k:
+                    if int(trusted.sum()) < 3 * k:
+                        continue
+                    new_c, new_images = restart(images, trusted, k)
+                    judged = judge(new_images)
+                    log.debug("fmap refiner: restart at k=%d from %d of %d samples: defect %.3f -> %.3f "
+                              "(minority orientation %.3f -> %.3f)", k, int(trusted.sum()), samples.size, defect,
+                              judged[0], reversed_now, judged[1])
+                    if best is None or judged[0] < best[0]:
+                        best = (*judged, new_c, new_images)
+            if best is not None and best[3].shape[0] < c.shape[0]:  # judged small: grow the winner, judge again
+                new_c, new_images = finish(best[3])
+                best = (*judge(new_images), new_c, new_images)
             if best is None or best[0] >= defect:
                 break
             defect, reversed_now, score, c, images = best

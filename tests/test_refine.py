@@ -375,3 +375,56 @@ def test_the_adjoint_and_direct_forms_agree_for_an_orthogonal_map_only():
     slanted = q @ np.diag(np.linspace(0.2, 1.0, 8))  # a partial shape's map shrinks directions
     assert np.array_equal(pointwise_map(slanted, phi_a, phi_b, adjoint=False), nearest_rows(phi_a @ slanted, phi_b))
     assert not np.array_equal(pointwise_map(slanted, phi_a, phi_b), pointwise_map(slanted, phi_a, phi_b, adjoint=False))
+
+
+
+def _symmetric_bumped_ellipsoid():
+    """A mesh symmetric under x -> -x with no other symmetry, and each vertex's mirror twin."""
+    from types import SimpleNamespace
+
+    from scipy.spatial import cKDTree
+
+    from hiercorr.conformance import icosphere
+    from hiercorr.mesh import Mesh
+
+    sph = icosphere(4)
+    u = sph.vertices / np.linalg.norm(sph.vertices, axis=1, keepdims=True)
+    bumps = np.array([[0.6, 0.5, 0.5], [0.5, -0.6, 0.2], [0.3, 0.1, -0.9], [0.1, 0.9, -0.3], [0.1, -0.7, 0.6]])
+    bumps /= np.linalg.norm(bumps, axis=1, keepdims=True)
+    bumps = np.vstack([bumps, bumps * np.array([-1.0, 1.0, 1.0])])
+    heights = np.tile([0.5, 0.35, 0.45, 0.3, 0.25], 2)
+    r = 1.0 + (heights * np.exp(-np.sum((u[:, None] - bumps[None]) ** 2, axis=2) / 0.08)).sum(axis=1)
+    v = u * r[:, None] * np.array([1.0, 1.6, 0.8])
+    twin = np.asarray(cKDTree(v).query(v * np.array([-1.0, 1.0, 1.0]))[1], dtype=np.int64)
+    return SimpleNamespace(mesh=Mesh(v, sph.faces)), twin
+
+
+def test_mirror_restarts_prefer_a_clean_mirror_map_to_one_half_on_each_side():
+    """The judge of the orientation rounds: a map half on each side of a symmetric shape is
+    worse than the clean whole-shape mirror (the symmetric ambiguity SHREC'10 accepts); with
+    ``mirror_restarts`` the rounds try the reversed part as a seed and keep the mirror, without
+    it they keep the mixed map (no orientation-keeping restart is better here)."""
+    from hiercorr.plugins.refiners import FunctionalMapRefiner
+
+    shape, twin = _symmetric_bumped_ellipsoid()
+    x = shape.mesh.vertices
+    samples = grid_sample(x, 600)
+    mixed = np.where(x[samples, 1] > 0, samples, twin[samples])  # one half direct, the other mirrored
+    tried = []
+
+    def restart(images, trusted, k):
+        """Seeded by the mirrored half only: the clean mirror (marked by C = 1); else the mixed map."""
+        from_mirror = bool(np.all(x[samples[trusted], 1] <= 0.05))
+        tried.append(from_mirror)
+        return np.full((k, k), float(from_mirror)), twin[samples] if from_mirror else mixed
+
+    def finish(c):
+        return np.full((80, 80), c[0, 0]), twin[samples] if c[0, 0] == 1.0 else mixed
+
+    for mirror in (False, True):
+        tried.clear()
+        ref = FunctionalMapRefiner(mirror_restarts=mirror, restart_k=(4,))
+        c, restarted = ref._orientation_rounds(shape, shape, samples, samples, np.full((80, 80), 2.0), mixed,
+                                               restart, finish)
+        assert restarted is mirror and any(tried) is mirror
+        assert c[0, 0] == (1.0 if mirror else 2.0)
