@@ -5,7 +5,8 @@ the prepared spectra with the matched keypoint pairs as landmark constraints (he
 centred at each landmark, in the spectral basis, plus Laplacian commutativity), then grows it
 by ZoomOut on evenly spread samples of both shapes; when part of that map reverses the
 surface's orientation (a region sent onto its mirror twin), ZoomOut restarts from the part that
-keeps it; the final point-to-point map is read once for every working-mesh vertex of the source. Its constants and the experiment that chose
+keeps it and from the part that reverses it (a clean whole-shape mirror is the symmetric
+ambiguity; a map half on each side is the error); the final point-to-point map is read once for every working-mesh vertex of the source. Its constants and the experiment that chose
 them: docs/paper-reading.md, "Issue 12".
 """
 
@@ -139,6 +140,13 @@ class FunctionalMapRefiner:
         one is grown on to ``k_final`` and judged against the current map (ZoomOut's cost per
         iteration grows with the basis size, so judging small takes about a third of the time).
         0 (or >= ``k_final``) grows every restart to ``k_final``, as the third session did.
+    polish_k : tuple of int
+        After the final extraction, ZoomOut steps on the dense map itself: for each size (in
+        increasing order, clipped to the spectra), the functional map is fitted by least
+        squares to the map of every source vertex and the map read again (with the same
+        candidate lists). Steps above ``k_final`` add detail the samples cannot carry (tosca5k
+        wolf1 0.0056 -> 0.0042, cat1 at 10k 0.0261 -> 0.0235 with (90, 100)); each step costs
+        one more extraction. () turns it off (the third session's refiner).
     adjoint : bool
         Read point-to-point maps in ZoomOut's adjoint form (rows of ``Phi_a`` against rows of
         ``Phi_b C^T``); False reads the direct form (rows of ``Phi_a C`` against ``Phi_b``), the
@@ -166,6 +174,7 @@ class FunctionalMapRefiner:
     restart_k: tuple[int, ...] = (4, 6)
     mirror_restarts: bool = True
     restart_judge_k: int = 40
+    polish_k: tuple[int, ...] = (90, 100)
     adjoint: bool = True
 
     def __post_init__(self) -> None:
@@ -189,6 +198,8 @@ class FunctionalMapRefiner:
         object.__setattr__(self, "restart_k", check_int_tuple(owner, "restart_k", self.restart_k, low=1))
         check_bool(owner, "mirror_restarts", self.mirror_restarts)
         check_int(owner, "restart_judge_k", self.restart_judge_k, low=0)
+        object.__setattr__(self, "polish_k", check_int_tuple(owner, "polish_k", self.polish_k, low=2,
+                                                                allow_empty=True))
         check_bool(owner, "adjoint", self.adjoint)
         if self.k_final < self.k_init:
             from hiercorr.errors import ConfigError
@@ -240,6 +251,9 @@ class FunctionalMapRefiner:
                 c, restarted = self._orientation_rounds(source, target, samp_a, samp_b, c, images, restart, grow)
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
             out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
+            for k in sorted({min(k, kmax) for k in self.polish_k}):  # ZoomOut steps on every source vertex
+                c = functional_map_from_pointwise(phi_a[:, :k], phi_b[out, :k])
+                out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
         if restarted:  # trust only the seed pairs the new map agrees with (3-D, within 5% of sqrt(area))
             xb = target.mesh.vertices
             keep = keep & (np.linalg.norm(xb[out[pa]] - xb[pb], axis=1) <= 0.05 * np.sqrt(target.mesh.area))
@@ -253,10 +267,13 @@ class FunctionalMapRefiner:
                                               tuple[NDArray[np.float64], NDArray[np.int64]]],
                             finish: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.int64]]]
                             ) -> tuple[NDArray[np.float64], bool]:
-        """Restart ZoomOut from the part of the map that keeps the orientation, and keep a restart
-        when it lowers the map's defect (reversed source samples + uncovered target samples),
-        judged on the samples (``images``: each source sample's target sample). Return the
-        functional map and whether a restart replaced it."""
+        """Restart ZoomOut from the part of the map that keeps the orientation (and, with
+        ``mirror_restarts``, from the part that reverses it), and keep a restart when it lowers
+        the map's defect (source samples on the minority orientation + uncovered target
+        samples), judged on the samples (``images``: each source sample's target sample). The
+        restarts are compared at ``restart_judge_k`` (``restart``); the best is grown to the
+        final size (``finish``) and judged again against the current map. Return the functional
+        map and whether a restart replaced it."""
         xa, xb = source.mesh.vertices, target.mesh.vertices
         na = source.mesh.vertex_normals * outward_sign(xa, source.mesh.faces)
         nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
@@ -292,6 +309,8 @@ class FunctionalMapRefiner:
             if best is not None and best[3].shape[0] < c.shape[0]:  # judged small: grow the winner, judge again
                 new_c, new_images = finish(best[3])
                 best = (*judge(new_images), new_c, new_images)
+                log.debug("fmap refiner: the best restart grown to k=%d: defect %.3f (minority orientation %.3f)",
+                          new_c.shape[0], best[0], best[1])
             if best is None or best[0] >= defect:
                 break
             defect, reversed_now, score, c, images = best

@@ -428,3 +428,19 @@ def test_mirror_restarts_prefer_a_clean_mirror_map_to_one_half_on_each_side():
                                                restart, finish)
         assert restarted is mirror and any(tried) is mirror
         assert c[0, 0] == (1.0 if mirror else 2.0)
+
+
+def test_polish_steps_on_the_dense_map_sharpen_it(fixture):
+    """ZoomOut steps on every source vertex beyond k_final bring a map from exact seeds closer
+    to the truth than the sampled ZoomOut alone; () is the third session's refiner."""
+    from hiercorr.conformance import _seed
+
+    a, b, truth = fixture
+    xb = b.mesh.vertices
+    seed = _seed(a, b, truth, 40, wrong=False, seed=0)
+    reg = make_registry()
+    err = {pk: float(np.linalg.norm(xb[reg.create("refiner", "fmap", {"polish_k": list(pk)}).refine(a, b, seed)]
+                                    - xb[truth], axis=1).mean()) for pk in ((), (90, 100))}
+    assert err[(90, 100)] < err[()]
+    with pytest.raises(ConfigError, match="polish_k"):
+        reg.create("refiner", "fmap", {"polish_k": [1]})

@@ -44,13 +44,14 @@ def check_int(owner: str, name: str, value: Any, low: int | None = None,
 
 
 def check_int_tuple(owner: str, name: str, value: Any, low: int | None = None,
-                    high: int | None = None) -> tuple[int, ...]:
-    """Return ``value`` (a non-empty list or tuple of ints within the interval) as a tuple, else
-    raise :class:`ConfigError`."""
-    if not isinstance(value, (list, tuple)) or not value or not all(
+                    high: int | None = None, allow_empty: bool = False) -> tuple[int, ...]:
+    """Return ``value`` (a list or tuple of ints within the interval, non-empty unless
+    ``allow_empty``) as a tuple, else raise :class:`ConfigError`."""
+    if not isinstance(value, (list, tuple)) or (not value and not allow_empty) or not all(
             isinstance(v, int) and not isinstance(v, bool) and _in_range(v, low, high, "both") for v in value):
+        what = "list" if allow_empty else "non-empty list"
         raise ConfigError(
-            f"The {name!r} parameter of {owner} must be a non-empty list of ints in "
+            f"The {name!r} parameter of {owner} must be a {what} of ints in "
             f"{_interval(low, high, 'both')}. Got {value!r} instead."
         )
     return tuple(int(v) for v in value)

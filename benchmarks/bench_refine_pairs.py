@@ -1,0 +1,63 @@
+"""Time of the fmap refiner on real pairs, against earlier refiners in the same process (issue 12).
+
+The torus of ``bench_refine.py`` never needs an orientation restart; real pairs do. For each
+named pair of a manifest, the shapes are prepared (or read from ``--cache``) and matched once;
+then the refiners below refine the same matches, each twice in alternation, and the smaller
+time is kept. One BLAS thread (the refiner sets it). Ratios are to the second session's refiner
+timed in the same process:
+
+- ``default``: today's refiner;
+- ``third``: the third session's (no mirror restarts, every restart grown to ``k_final``, no
+  polish steps);
+- ``second``: the second session's (no orientation restarts, 4 extraction cells).
+
+    .venv/bin/python benchmarks/bench_refine_pairs.py ../shared/data/benchmarks/tosca.json \\
+        --pairs horse5 centaur2 cat1 dog2 --cache OUT/cache
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from hiercorr import Pipeline
+from hiercorr.bench.manifest import load_manifest
+from hiercorr.plugins.refiners import FunctionalMapRefiner
+
+REFINERS = {
+    "default": FunctionalMapRefiner(),
+    "third": FunctionalMapRefiner(mirror_restarts=False, restart_judge_k=0, polish_k=()),
+    "second": FunctionalMapRefiner(orientation_rounds=0, n_cells=4),
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("manifest", type=Path)
+    ap.add_argument("--pairs", nargs="+", required=True, help="source shape names of the manifest's pairs")
+    ap.add_argument("--cache", type=Path, default=None, help="prepared-shape cache (e.g. a bench run's)")
+    args = ap.parse_args()
+    pipe = Pipeline({"refine": "none"}, cache_dir=args.cache)
+    pairs = {p.source.name: p for p in load_manifest(args.manifest).pairs}
+    print("| pair | working vertices | " + " | ".join(f"{k} s" for k in REFINERS)
+          + " | default / second | third / second |")
+    print("|---" * (len(REFINERS) + 4) + "|")
+    for name in args.pairs:
+        pair = pairs[name]
+        a, b = pipe.prepare(str(pair.source.mesh)), pipe.prepare(str(pair.target.mesh))
+        found = pipe.plugin("matching").match(a, b, pipe.plugin("solver"))
+        REFINERS["second"].refine(a, b, found)  # warm-up (imports, caches)
+        best: dict[str, float] = {}
+        for _ in range(2):
+            for label, ref in REFINERS.items():
+                t0 = time.perf_counter()
+                ref.refine(a, b, found)
+                best[label] = min(best.get(label, float("inf")), time.perf_counter() - t0)
+        cells = " | ".join(f"{best[k]:.2f}" for k in REFINERS)
+        print(f"| {name} | {a.mesh.n_vertices} | {cells} | {best['default'] / best['second']:.2f} | "
+              f"{best['third'] / best['second']:.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
