@@ -86,13 +86,33 @@ log = logging.getLogger(__name__)
 _PAIRS = [(i, j) for i in range(6) for j in range(i, 6)]
 
 
+def _owners(indptr: NDArray[np.int64]) -> NDArray[np.int64]:
+    """(nnz,) int64: the CSR row of each stored entry."""
+    return np.repeat(np.arange(indptr.size - 1), np.diff(indptr))
+
+
+def _segment_sum(values: NDArray[np.float64], indptr: NDArray[np.int64]) -> NDArray[np.float64]:
+    """(n,) sums of the 1-d ``values`` (nnz,) over the CSR rows given by ``indptr`` (n + 1,).
+
+    One ``np.add.reduceat`` on a contiguous column: the same sums, to the last bit, as the
+    former ``reduceat`` of a whole (nnz, c) array along axis 0 (numpy sums each column
+    segment the same way, pairwise), without first stacking the columns into that array,
+    which had cost more than the sums (issue 13, fourth part; the test pins the equality).
+    """
+    counts = np.diff(indptr)
+    out = np.zeros(counts.size)
+    nonempty = counts > 0
+    out[nonempty] = np.add.reduceat(np.ascontiguousarray(values), indptr[:-1][nonempty])
+    return out
+
+
 def _row_sums(values: NDArray[np.float64], indptr: NDArray[np.int64]) -> NDArray[np.float64]:
     """Sum ``values`` (nnz, ...) over the CSR rows given by ``indptr`` (n + 1,) -> (n, ...)."""
-    counts = np.diff(indptr)
-    out = np.zeros((counts.size,) + values.shape[1:])
-    nonempty = counts > 0
-    out[nonempty] = np.add.reduceat(values, indptr[:-1][nonempty], axis=0)
-    return out
+    flat = values.reshape(values.shape[0], -1)
+    out = np.empty((indptr.size - 1, flat.shape[1]))
+    for c in range(flat.shape[1]):
+        out[:, c] = _segment_sum(flat[:, c], indptr)
+    return out.reshape((indptr.size - 1,) + values.shape[1:])
 
 
 def local_frames(vertices: NDArray[np.float64], normals: NDArray[np.float64],
@@ -113,12 +133,18 @@ def local_frames(vertices: NDArray[np.float64], normals: NDArray[np.float64],
         Rows ``frames[i] = [x, y, z]``: orthonormal, right-handed, ``z`` the PCA normal with
         ``z . normals[i] >= 0``.
     """
+    n = vertices.shape[0]
     counts = np.maximum(np.diff(nbhd.indptr), 1).astype(np.float64)
+    owner = _owners(nbhd.indptr)
     p = vertices[nbhd.indices]
     mean = _row_sums(p, nbhd.indptr) / counts[:, None]
-    owner = np.repeat(np.arange(vertices.shape[0]), np.diff(nbhd.indptr))
     d = p - mean[owner]
-    cov = _row_sums(d[:, :, None] * d[:, None, :], nbhd.indptr) / counts[:, None, None]
+    cols = [np.ascontiguousarray(d[:, i]) for i in range(3)]
+    cov = np.empty((n, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):  # d_i d_j == d_j d_i exactly: six sums fill the symmetric matrix
+            cov[:, i, j] = cov[:, j, i] = _segment_sum(cols[i] * cols[j], nbhd.indptr)
+    cov /= counts[:, None, None]
     _, vec = np.linalg.eigh(cov)  # ascending eigenvalues; columns are eigenvectors
     z = vec[:, :, 0]
     flip = np.einsum("ij,ij->i", z, normals) < 0
@@ -151,18 +177,16 @@ def fit_quadrics(vertices: NDArray[np.float64], frames: NDArray[np.float64], nbh
     """
     n = vertices.shape[0]
     counts = np.diff(nbhd.indptr)
-    owner = np.repeat(np.arange(n), counts)
+    owner = _owners(nbhd.indptr)
     rel = (vertices[nbhd.indices] - vertices[owner]) / scale
     q = np.einsum("eij,ej->ei", frames[owner], rel)  # (nnz, 3) local x, y, z
-    x, y, z = q[:, 0], q[:, 1], q[:, 2]
-    basis = np.stack([0.5 * x * x, x * y, 0.5 * y * y, x, y, np.ones_like(x)], axis=1)
-    prod = np.stack([basis[:, i] * basis[:, j] for i, j in _PAIRS], axis=1)
-    sums = _row_sums(prod, nbhd.indptr)
+    x, y, z = (np.ascontiguousarray(q[:, c]) for c in range(3))
+    basis = [0.5 * x * x, x * y, 0.5 * y * y, x, y, np.ones_like(x)]
+    # the normal equations, one segment sum per entry (no (nnz, 21) array of products)
     ata = np.empty((n, 6, 6))
-    for col, (i, j) in enumerate(_PAIRS):
-        ata[:, i, j] = sums[:, col]
-        ata[:, j, i] = sums[:, col]
-    atb = _row_sums(basis * z[:, None], nbhd.indptr)
+    for i, j in _PAIRS:
+        ata[:, i, j] = ata[:, j, i] = _segment_sum(basis[i] * basis[j], nbhd.indptr)
+    atb = np.column_stack([_segment_sum(b * z, nbhd.indptr) for b in basis])
     valid = counts >= 6
     # a tiny ridge keeps the solve defined where a neighbourhood is degenerate (e.g. collinear)
     # (relative to each diagonal entry, so the bias is ~1e-12 of each coefficient's scale)
@@ -240,10 +264,9 @@ def vertex_order(response: NDArray[np.float64], vertices: NDArray[np.float64]) -
 
 def local_maxima(rank: NDArray[np.int64], ring: sp.csr_matrix) -> NDArray[np.bool_]:
     """(n,) bool: vertices whose rank exceeds that of every other vertex in their ``ring`` row."""
-    counts = np.diff(ring.indptr)
-    owner = np.repeat(np.arange(rank.size), counts)
-    higher = (rank[ring.indices] > rank[owner]).astype(np.int64)
-    return _row_sums(higher.astype(np.float64), ring.indptr) == 0
+    owner = _owners(ring.indptr)
+    higher = rank[ring.indices] > rank[owner]
+    return np.bincount(owner[higher], minlength=rank.size) == 0
 
 
 def select_spaced(points: NDArray[np.float64], n_points: int, min_distance: float) -> NDArray[np.int64]:

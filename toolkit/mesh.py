@@ -13,7 +13,77 @@ from numpy.typing import NDArray
 from ._arrays import readonly, set_frozen
 from .errors import InvalidMeshError
 
-__all__ = ["Mesh"]
+__all__ = ["Mesh", "unique_rows", "edge_keys"]
+
+
+def _packed_keys(rows: NDArray[np.integer]) -> NDArray[np.int64] | None:
+    """One int64 per row of a small non-negative integer array that sorts like the rows
+    (lexicographically), or None when the rows' range does not fit 63 bits."""
+    if rows.shape[1] == 0 or rows.shape[0] == 0:
+        return None
+    lo = rows.min(axis=0).astype(np.int64)
+    span = rows.max(axis=0).astype(np.int64) - lo + 1
+    if float(np.prod(span.astype(np.float64))) >= 2.0 ** 62:
+        return None
+    key = np.zeros(rows.shape[0], dtype=np.int64)
+    for c in range(rows.shape[1]):
+        key *= span[c]
+        key += rows[:, c].astype(np.int64) - lo[c]
+    return key
+
+
+def unique_rows(rows: NDArray[np.generic]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """The distinct rows of a 2-d array, as ``np.unique(rows, axis=0)`` orders them.
+
+    The same answer as ``np.unique(rows, axis=0, return_index=True, return_inverse=True,
+    return_counts=True)`` (rows sorted lexicographically, column 0 first; floats compared as
+    numbers, so ``-0.0 == 0.0``), several times faster: integer rows are packed into one int64
+    key each (when their range fits) and sorted once, other rows by ``np.lexsort``.
+
+    Parameters
+    ----------
+    rows : (r, c) array of int or float (no NaN)
+
+    Returns
+    -------
+    first : (u,) int64
+        Index of the first occurrence of each distinct row, in the sorted order of the rows.
+    inverse : (r,) int64
+        The distinct row of each row: ``rows == rows[first][inverse]``.
+    counts : (u,) int64
+        How many times each distinct row occurs.
+    """
+    r = rows.shape[0]
+    key = _packed_keys(rows) if rows.dtype.kind in "iu" else None
+    if key is not None:
+        order = np.argsort(key, kind="stable")
+        sk = key[order]
+        change = sk[1:] != sk[:-1]
+    else:
+        order = np.lexsort(rows.T[::-1])  # stable; the last key given is the primary one
+        sr = rows[order]
+        change = np.any(sr[1:] != sr[:-1], axis=1)
+    starts = np.concatenate([[0], np.flatnonzero(change) + 1]).astype(np.int64) if r else np.zeros(0, np.int64)
+    group = np.zeros(r, dtype=np.int64)
+    if r:
+        group[1:] = np.cumsum(change)
+    inverse = np.empty(r, dtype=np.int64)
+    inverse[order] = group
+    counts = np.diff(np.append(starts, r)).astype(np.int64)
+    return order[starts].astype(np.int64), inverse, counts
+
+
+def edge_keys(faces: NDArray[np.int64], n_vertices: int) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """``low * n + high`` of every face corner pair (3m,), edges (0,1), (1,2), (2,0) of each face
+    in turn, and a (3m,) mask of those that are real edges (two different vertices).
+
+    Sorting these keys sorts the edges as ``(low, high)`` rows; ``key // n, key % n`` decodes them.
+    """
+    f = faces
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    return lo * np.int64(n_vertices) + hi, lo != hi
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,12 +211,12 @@ class Mesh:
     # -- topology ------------------------------------------------------------------------------
     @cached_property
     def edges(self) -> NDArray[np.int64]:
-        """(e, 2) int64: unique undirected edges, each as (smaller, larger) vertex index."""
-        f = self.faces
-        e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-        e = np.sort(e, axis=1)
-        e = e[e[:, 0] != e[:, 1]]
-        return readonly(np.unique(e, axis=0))
+        """(e, 2) int64: unique undirected edges, each as (smaller, larger) vertex index,
+        sorted by smaller then larger index."""
+        key, real = edge_keys(self.faces, self.n_vertices)
+        key = np.unique(key[real])
+        n = np.int64(self.n_vertices)
+        return readonly(np.column_stack([key // n, key % n]))
 
     @cached_property
     def edge_lengths(self) -> NDArray[np.float64]:
@@ -169,10 +239,8 @@ class Mesh:
     @cached_property
     def edge_face_counts(self) -> NDArray[np.int64]:
         """(e,) int64: how many faces share each edge of :attr:`edges` (2 on a closed manifold)."""
-        f = self.faces
-        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-        e = e[e[:, 0] != e[:, 1]]
-        _, counts = np.unique(e, axis=0, return_counts=True)
+        key, real = edge_keys(self.faces, self.n_vertices)
+        _, counts = np.unique(key[real], return_counts=True)
         return readonly(counts.astype(np.int64))
 
     @cached_property

@@ -93,22 +93,62 @@ def face_gradients(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike) -> 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     u = np.asarray(fields, dtype=np.float64)
+    return _apply_basis(u, f, _gradient_basis(v, f))
+
+
+def _gradient_basis(v: NDArray[np.float64], f: NDArray[np.int64]) -> NDArray[np.float64]:
+    """(3, f, 3): ``basis[i]`` the gradient of the hat function of each face's corner ``i``,
+    ``(N x e_i) / (2 A)`` (zero on degenerate faces). Face by face, so the rows of a subset of
+    faces are those of the whole mesh to the last bit."""
     p = v[f]
     cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     dbl = np.linalg.norm(cross, axis=1)
     nrm = np.divide(cross, dbl[:, None], out=np.zeros_like(cross), where=dbl[:, None] > 0)
-    out = np.zeros((u.shape[0], f.shape[0], 3))
+    basis = np.zeros((3, f.shape[0], 3))
     for i in range(3):
         edge = p[:, (i + 2) % 3] - p[:, (i + 1) % 3]
-        basis = np.divide(np.cross(nrm, edge), dbl[:, None], out=np.zeros_like(edge),
-                          where=dbl[:, None] > 0)
-        out += u[:, f[:, i]][:, :, None] * basis[None]
+        np.divide(np.cross(nrm, edge), dbl[:, None], out=basis[i], where=dbl[:, None] > 0)
+    return basis
+
+
+def _apply_basis(u: NDArray[np.float64], f: NDArray[np.int64], basis: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(k, f, 3) gradients of the fields ``u`` (k, n) on faces ``f`` (f, 3) with their
+    :func:`_gradient_basis` (3, f, 3)."""
+    corner = [u[:, f[:, i]] for i in range(3)]  # (k, f) field values at each corner
+    out = np.empty((u.shape[0], f.shape[0], 3))
+    for c in range(3):  # one coordinate at a time: long inner loops, the same sums in the same order
+        out[:, :, c] = corner[0] * basis[0][:, c] + corner[1] * basis[1][:, c] + corner[2] * basis[2][:, c]
     return out
 
 
 def _unit(x: NDArray[np.float64]) -> NDArray[np.float64]:
     norm = np.linalg.norm(x, axis=-1, keepdims=True)
     return np.divide(x, norm, out=np.zeros_like(x), where=norm > 1e-12)
+
+
+def _disk_faces(fields: NDArray[np.float64], faces: NDArray[np.int64], keypoints: NDArray[np.int64],
+                radius: float) -> list[NDArray[np.int64]]:
+    """For each keypoint ``a``, the increasing ids of the faces whose three corners lie within
+    ``radius`` of it (``fields[a]`` at the corners), together with the faces around it.
+
+    One pass over all keypoints: which vertices lie within the radius of which keypoint
+    (k, n), gathered to the faces (k, f), and the faces around each keypoint from the
+    vertex-face incidence (issue 13, fourth part: a scan of every face's corner distances per
+    keypoint had cost 0.1-0.2 s at 10k vertices).
+    """
+    k = keypoints.size
+    if k == 0:
+        return []
+    inside = fields <= radius  # (k, n)
+    near = inside[:, faces[:, 0]] & inside[:, faces[:, 1]] & inside[:, faces[:, 2]]  # (k, f)
+    corner_face = np.tile(np.arange(faces.shape[0]), 3)
+    corner_vertex = faces.T.reshape(-1)
+    order = np.argsort(corner_vertex, kind="stable")
+    starts = np.searchsorted(corner_vertex[order], keypoints, side="left")
+    ends = np.searchsorted(corner_vertex[order], keypoints, side="right")
+    for a in range(k):
+        near[a, corner_face[order[starts[a]:ends[a]]]] = True
+    return [np.flatnonzero(row) for row in near]
 
 
 def keypoint_frames(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike, keypoints: ArrayLike,
@@ -158,13 +198,13 @@ def keypoint_frames(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike, ke
     cross = sign * np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # area-weighted, outward
     directions = np.zeros((k, k, 3))
     normals = np.zeros((k, 3))
+    disks = _disk_faces(d, f, kp, radius)
+    basis = _gradient_basis(v, f)  # once for every face (the disks overlap)
     for a in range(k):
-        near = d[a][f].max(axis=1) <= radius  # faces inside the disk around keypoint a
-        near |= (f == kp[a]).any(axis=1)  # and always its one-ring
-        fa = np.flatnonzero(near)
+        fa = disks[a]
         w = np.linalg.norm(cross[fa], axis=1)
         n = _unit(cross[fa].sum(axis=0))
-        g = face_gradients(v, f[fa], d)  # (k, |disk|, 3), independent of the winding
+        g = _apply_basis(d, f[fa], basis[:, fa])  # (k, |disk|, 3), independent of the winding
         g = np.einsum("kfi,f->ki", g, w) / max(float(w.sum()), 1e-300)
         g = -(g - (g @ n)[:, None] * n[None, :])
         directions[a] = _unit(g)

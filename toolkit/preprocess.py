@@ -16,8 +16,8 @@ from scipy.spatial import cKDTree
 
 from ._arrays import readonly, set_frozen
 from .errors import InvalidMeshError
-from .mesh import Mesh
-from .meshfiles import _make_mesh, _merge_duplicate_vertices, _o3d, _quiet_open3d
+from .mesh import Mesh, edge_keys, unique_rows
+from .meshfiles import _make_mesh, _o3d, _quiet_open3d
 from .params import check_int
 
 __all__ = [
@@ -140,6 +140,26 @@ def _nearest(points: NDArray[np.float64], queries: NDArray[np.float64]) -> NDArr
     return np.asarray(best, dtype=np.int64)
 
 
+def _merge_duplicate_vertices(vertices: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Group exactly equal vertex positions, numbering the groups by first appearance.
+
+    The answer of :func:`hiercorr.meshfiles._merge_duplicate_vertices` (``np.unique(axis=0)``)
+    by :func:`hiercorr.mesh.unique_rows`, 2x faster.
+
+    Returns
+    -------
+    keep : (k,) int64
+        The first input vertex of each group, increasing.
+    new_of_old : (n,) int64
+        The group of each input vertex.
+    """
+    first, inverse, _ = unique_rows(vertices)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return first[order], rank[inverse]
+
+
 def _submesh_map(mesh: Mesh, vertices: NDArray[np.float64], faces: NDArray[np.int64],
                  rep_of_input: NDArray[np.int64], report: dict[str, int]) -> VertexMap:
     """Keep the vertices that ``faces`` references, renumbered in input order.
@@ -201,7 +221,7 @@ def clean_mesh(mesh: Mesh) -> VertexMap:
     degenerate = repeated | (area <= 1e-14 * mesh.bbox_diagonal ** 2)
     faces = faces[~degenerate]
 
-    _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+    first = unique_rows(np.sort(faces, axis=1))[0]
     unique_faces = np.zeros(faces.shape[0], dtype=bool)
     unique_faces[first] = True
     n_dup_f = int((~unique_faces).sum())
@@ -266,10 +286,8 @@ def _face_budget(mesh: Mesh, target: int) -> int:
     ``F = 2 V - 2 chi - B``; ``chi`` is kept by decimation and the boundary, a curve, shrinks
     with the square root of the vertex ratio.
     """
-    f = mesh.faces
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    keys = e[:, 0] * np.int64(mesh.n_vertices) + e[:, 1]
-    _, counts = np.unique(keys[e[:, 0] != e[:, 1]], return_counts=True)
+    keys, real = edge_keys(mesh.faces, mesh.n_vertices)
+    _, counts = np.unique(keys[real], return_counts=True)
     chi = mesh.n_vertices - counts.size + mesh.n_faces
     boundary = int(np.count_nonzero(counts == 1)) * np.sqrt(target / mesh.n_vertices)
     return max(int(round(2 * target - 2 * chi - boundary)), 4)

@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .mesh import Mesh
+from .mesh import Mesh, edge_keys
 from .preprocess import VertexMap
 
 __all__ = ["manifold_report", "make_manifold"]
@@ -22,16 +22,16 @@ __all__ = ["manifold_report", "make_manifold"]
 log = logging.getLogger(__name__)
 
 
-def _face_edges(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """(3m, 2) sorted edges of every face corner pair and the (3m,) face of each."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    owner = np.tile(np.arange(faces.shape[0]), 3)
-    return np.sort(e, axis=1), owner
-
-
 def _overshared_edges(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-    e, owner = _face_edges(faces)
-    _, inv, counts = np.unique(e, axis=0, return_inverse=True, return_counts=True)
+    """For the 3m face corner pairs (edges (0,1), (1,2), (2,0) of each face in turn): the
+    distinct undirected edge of each (3m,), its face (3m,), and each distinct edge's face count.
+
+    Distinct edges are numbered in ``(low, high)`` order, as ``np.unique(rows, axis=0)`` would.
+    """
+    n = int(faces.max()) + 1 if faces.size else 1
+    key, _ = edge_keys(faces, n)
+    owner = np.tile(np.arange(faces.shape[0]), 3)
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     return inv.reshape(-1), owner, counts
 
 
@@ -41,24 +41,26 @@ def _corner_components(faces: NDArray[np.int64]) -> tuple[int, NDArray[np.int64]
     Returns the number of fans and the (3m,) fan label of each corner (corner c = 3 f + k).
     """
     m = faces.shape[0]
+    n = np.int64(int(faces.max()) + 1 if faces.size else 1)
     corner = np.arange(3 * m).reshape(m, 3)
     rows = []
     for k in range(3):  # edge (k, k+1) of each face
         a, b = faces[:, k], faces[:, (k + 1) % 3]
-        key = np.sort(np.column_stack([a, b]), axis=1)
-        order = np.lexsort((key[:, 1], key[:, 0]))
+        key = np.minimum(a, b) * n + np.maximum(a, b)  # sorts as the (low, high) rows
+        order = np.argsort(key, kind="stable")
         rows.append((key[order], corner[order, k], corner[order, (k + 1) % 3], a[order]))
     keys = np.concatenate([r[0] for r in rows])
     ca = np.concatenate([r[1] for r in rows])  # corner at vertex a of the edge
     cb = np.concatenate([r[2] for r in rows])  # corner at vertex b
     va = np.concatenate([r[3] for r in rows])
-    order = np.lexsort((keys[:, 1], keys[:, 0]))
+    order = np.argsort(keys, kind="stable")
     keys, ca, cb, va = keys[order], ca[order], cb[order], va[order]
-    same = np.all(keys[1:] == keys[:-1], axis=1)  # consecutive half-edges of one edge (manifold: pairs)
+    same = keys[1:] == keys[:-1]  # consecutive half-edges of one edge (manifold: pairs)
     i = np.flatnonzero(same)
+    low = keys[i] // n  # the edge's smaller vertex
     # join the corners at the same vertex across the shared edge
-    a_first = va[i] == keys[i, 0]
-    a_second = va[i + 1] == keys[i, 0]
+    a_first = va[i] == low
+    a_second = va[i + 1] == low
     c_low_1 = np.where(a_first, ca[i], cb[i])
     c_low_2 = np.where(a_second, ca[i + 1], cb[i + 1])
     c_high_1 = np.where(a_first, cb[i], ca[i])
@@ -107,12 +109,13 @@ def _drop_overshared(mesh: Mesh) -> tuple[NDArray[np.int64], int]:
 def _orient(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], int]:
     """Flip faces so that neighbours agree (breadth-first over each component)."""
     m = faces.shape[0]
+    n = np.int64(int(faces.max()) + 1 if faces.size else 1)
     directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     owner = np.tile(np.arange(m), 3)
-    key = np.sort(directed, axis=1)
-    order = np.lexsort((key[:, 1], key[:, 0]))
+    key = np.minimum(directed[:, 0], directed[:, 1]) * n + np.maximum(directed[:, 0], directed[:, 1])
+    order = np.argsort(key, kind="stable")
     key, directed, owner = key[order], directed[order], owner[order]
-    same = np.flatnonzero(np.all(key[1:] == key[:-1], axis=1))
+    same = np.flatnonzero(key[1:] == key[:-1])
     f1, f2 = owner[same], owner[same + 1]
     # consistent neighbours traverse the shared edge in opposite directions
     agree = directed[same, 0] != directed[same + 1, 0]
@@ -120,6 +123,8 @@ def _orient(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], int]:
     seen = np.zeros(m, dtype=bool)
     adj = sp.coo_matrix((np.where(agree, 1, 2), (f1, f2)), shape=(m, m))
     adj = (adj + adj.T).tocsr()
+    if np.all(adj.data == 1):  # every neighbour agrees once: the search below would flip nothing
+        return faces.copy(), 0
     for start in range(m):
         if seen[start]:
             continue
