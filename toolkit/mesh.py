@@ -246,7 +246,14 @@ class Mesh:
     @cached_property
     def components(self) -> NDArray[np.int64]:
         """(n,) int64: connected-component label of each vertex (0 is the largest by area)."""
-        n_comp, labels = sp.csgraph.connected_components(self.adjacency, directed=False)
+        if "adjacency" in self.__dict__:  # already built (cached_property)
+            graph = self.adjacency
+        else:  # connectivity only: the face corner pairs as they are (duplicates are harmless)
+            f, n = self.faces, self.n_vertices
+            graph = sp.csr_matrix((np.ones(3 * f.shape[0], dtype=bool),
+                                   (f.reshape(-1), f[:, [1, 2, 0]].reshape(-1))), shape=(n, n))
+        # labels number the components by their smallest vertex, whatever the graph's entries
+        n_comp, labels = sp.csgraph.connected_components(graph, directed=False)
         if n_comp > 1:
             areas = np.bincount(labels, weights=self.vertex_areas, minlength=n_comp)
             order = np.argsort(-areas, kind="stable")

@@ -47,7 +47,9 @@ def _row_max_distance(nbhd: sp.csr_matrix, rows: NDArray[np.int64],
     """Largest distance from vertex ``rows[i]`` to the vertices marked in row ``i`` of ``nbhd``."""
     counts = np.diff(nbhd.indptr)
     owner = np.repeat(rows, counts)
-    d = np.linalg.norm(vertices[nbhd.indices] - vertices[owner], axis=1)
+    diff = vertices[nbhd.indices] - vertices[owner]
+    x, y, z = diff[:, 0], diff[:, 1], diff[:, 2]
+    d = np.sqrt(x * x + y * y + z * z)  # np.linalg.norm(diff, axis=1) to the last bit, faster
     out = np.zeros(rows.size)
     nonempty = counts > 0
     out[nonempty] = np.maximum.reduceat(d, nbhd.indptr[:-1][nonempty])
@@ -103,7 +105,8 @@ def adaptive_rings(mesh: Mesh, radius: float, min_rings: int = 1,
         if keep.size == 0:
             break
         prev_nnz = counts[keep]
-        current = ((current[keep] @ one) != 0).astype(np.int32).tocsr()
+        current = (current[keep] @ one).tocsr()
+        current.data[:] = 1  # path counts -> membership (every stored product is positive)
         active = active[keep]
     rows = np.concatenate(block_rows)
     stacked = sp.vstack(blocks, format="csr")
