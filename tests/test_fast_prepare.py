@@ -4,7 +4,8 @@ Each test keeps the formulation the code had before (``_old_*`` below, copied fr
 before the change) and compares it with the new one on random and messy meshes: shuffled,
 flipped, with duplicated vertices and faces, non-manifold edges and vertices, several
 components. Equality is exact (``np.array_equal``), not approximate: the preparation's outputs
-(keypoints, frames, geodesics, tree) must not move.
+(keypoints, geodesics, tree) must not move; the orientation frames' directions alone are summed
+in another order now and agree to 1e-11 (measured: 3e-13).
 """
 
 from __future__ import annotations
@@ -374,7 +375,7 @@ def test_harris_pieces_as_before(mesh):
 
 
 # ---------------------------------------------------------------------------------------------
-# orientation.py: the frames as the per-keypoint loop over every face made them
+# orientation.py: the frames as the per-keypoint loop over every face made them (to rounding)
 # ---------------------------------------------------------------------------------------------
 
 
@@ -412,6 +413,15 @@ def _old_keypoint_frames(v, f, d, kp, radius):
     return directions, normals
 
 
+def _assert_frames_equal(new, old):
+    """Directions equal to rounding (the disk means are now one sparse product over vertex
+    weights, the same sums in another order: 3e-13 at most on TOSCA/topkids shapes, where a
+    gradient is nearly zero), normals to the last bit, and the same directions left at zero."""
+    np.testing.assert_allclose(new[0], old[0], rtol=0, atol=1e-11)
+    assert np.array_equal(new[0] == 0, old[0] == 0)
+    np.testing.assert_allclose(new[1], old[1], rtol=0, atol=1e-15)
+
+
 @pytest.mark.parametrize("mesh", MESHES[:2])
 def test_face_gradients_as_before(mesh):
     rng = np.random.default_rng(0)
@@ -429,7 +439,7 @@ def test_keypoint_frames_as_before(radius):
     d = heat_distances(mesh, kp)
     new = keypoint_frames(v, f, d, kp, radius=radius)
     old = _old_keypoint_frames(v, f, d, kp, radius)
-    assert np.array_equal(new[0], old[0]) and np.array_equal(new[1], old[1])
+    _assert_frames_equal(new, old)
 
 
 def test_real_shape_as_before():
@@ -448,4 +458,4 @@ def test_real_shape_as_before():
     d = heat_distances(unit, kp)
     new = keypoint_frames(unit.vertices, unit.faces, d, kp)
     want = _old_keypoint_frames(np.asarray(unit.vertices), np.asarray(unit.faces), d, kp, 0.04)
-    assert np.array_equal(new[0], want[0]) and np.array_equal(new[1], want[1])
+    _assert_frames_equal(new, want)

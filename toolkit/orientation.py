@@ -22,6 +22,7 @@ Everything is a pure function on arrays.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import OrientationError
@@ -127,18 +128,16 @@ def _unit(x: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _disk_faces(fields: NDArray[np.float64], faces: NDArray[np.int64], keypoints: NDArray[np.int64],
-                radius: float) -> list[NDArray[np.int64]]:
-    """For each keypoint ``a``, the increasing ids of the faces whose three corners lie within
-    ``radius`` of it (``fields[a]`` at the corners), together with the faces around it.
+                radius: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The (keypoint, face) pairs of the averaging disks, sorted by keypoint then face: the
+    faces whose three corners lie within ``radius`` of the keypoint (``fields[a]`` at the
+    corners), together with the faces around it.
 
     One pass over all keypoints: which vertices lie within the radius of which keypoint
     (k, n), gathered to the faces (k, f), and the faces around each keypoint from the
     vertex-face incidence (issue 13, fourth part: a scan of every face's corner distances per
     keypoint had cost 0.1-0.2 s at 10k vertices).
     """
-    k = keypoints.size
-    if k == 0:
-        return []
     inside = fields <= radius  # (k, n)
     near = inside[:, faces[:, 0]] & inside[:, faces[:, 1]] & inside[:, faces[:, 2]]  # (k, f)
     corner_face = np.tile(np.arange(faces.shape[0]), 3)
@@ -146,9 +145,10 @@ def _disk_faces(fields: NDArray[np.float64], faces: NDArray[np.int64], keypoints
     order = np.argsort(corner_vertex, kind="stable")
     starts = np.searchsorted(corner_vertex[order], keypoints, side="left")
     ends = np.searchsorted(corner_vertex[order], keypoints, side="right")
-    for a in range(k):
+    for a in range(keypoints.size):
         near[a, corner_face[order[starts[a]:ends[a]]]] = True
-    return [np.flatnonzero(row) for row in near]
+    rows, cols = np.nonzero(near)
+    return rows.astype(np.int64), cols.astype(np.int64)
 
 
 def keypoint_frames(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike, keypoints: ArrayLike,
@@ -196,20 +196,24 @@ def keypoint_frames(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike, ke
     sign = outward_sign(v, f)
     p = v[f]
     cross = sign * np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # area-weighted, outward
-    directions = np.zeros((k, k, 3))
-    normals = np.zeros((k, 3))
-    disks = _disk_faces(d, f, kp, radius)
-    basis = _gradient_basis(v, f)  # once for every face (the disks overlap)
-    for a in range(k):
-        fa = disks[a]
-        w = np.linalg.norm(cross[fa], axis=1)
-        n = _unit(cross[fa].sum(axis=0))
-        g = _apply_basis(d, f[fa], basis[:, fa])  # (k, |disk|, 3), independent of the winding
-        g = np.einsum("kfi,f->ki", g, w) / max(float(w.sum()), 1e-300)
-        g = -(g - (g @ n)[:, None] * n[None, :])
-        directions[a] = _unit(g)
-        directions[a, a] = 0.0
-        normals[a] = n
+    rows, cols = _disk_faces(d, f, kp, radius)  # (keypoint, disk face) pairs
+    in_disk = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(k, f.shape[0]))
+    area = np.linalg.norm(cross, axis=1)  # twice each face's area: the averaging weight
+    normals = _unit(in_disk @ cross)
+    total = np.maximum(in_disk @ area, 1e-300)
+    # the area-weighted mean gradient of every field over a disk is linear in the fields:
+    # sum over the disk's faces f and corners i of area_f basis_i[f] d[:, f_i]; gather those
+    # weights per (disk, coordinate) and vertex, then one sparse product with the fields
+    basis = _gradient_basis(v, f)  # (3, faces, 3)
+    corner = np.repeat(cols, 3) * 3 + np.tile(np.arange(3), cols.size)  # (pair, corner i) -> face corner
+    weight = (area[cols][:, None, None] * basis[:, cols].transpose(1, 0, 2)).reshape(-1, 3)  # (pairs*3, 3)
+    w_rows = (3 * np.repeat(rows, 3))[:, None] + np.arange(3)[None, :]  # row 3 a + coordinate
+    w_cols = np.broadcast_to(f.reshape(-1)[corner][:, None], w_rows.shape)
+    weights = sp.csr_matrix((weight.reshape(-1), (w_rows.reshape(-1), w_cols.reshape(-1))), shape=(3 * k, v.shape[0]))
+    g = (weights @ d.T).reshape(k, 3, k).transpose(0, 2, 1) / total[:, None, None]  # (k, k, 3)
+    g = -(g - np.einsum("pqi,pi->pq", g, normals)[:, :, None] * normals[:, None, :])
+    directions = _unit(g)
+    directions[np.arange(k), np.arange(k)] = 0.0
     return directions, normals
 
 
