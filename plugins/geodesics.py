@@ -87,6 +87,8 @@ def check_sources(sources: ArrayLike, n_vertices: int) -> NDArray[np.int64]:
 def _per_component(mesh: Mesh, sources: NDArray[np.int64], solve: _ComponentSolver) -> NDArray[np.float64]:
     """Run ``solve`` on each connected component that holds a source; +inf elsewhere."""
     n = mesh.n_vertices
+    if sources.size and mesh.n_components == 1:  # the usual case: no sub-meshes, no copies
+        return np.asarray(solve(mesh.vertices, mesh.faces, sources), dtype=np.float64)
     out = np.full((sources.size, n), np.inf)
     if sources.size == 0:
         return out

@@ -459,3 +459,24 @@ def test_real_shape_as_before():
     new = keypoint_frames(unit.vertices, unit.faces, d, kp)
     want = _old_keypoint_frames(np.asarray(unit.vertices), np.asarray(unit.faces), d, kp, 0.04)
     _assert_frames_equal(new, want)
+
+
+@pytest.mark.parametrize("mesh", MESHES)
+def test_vertex_normals_as_with_add_at(mesh):
+    acc = np.zeros((mesh.n_vertices, 3))
+    for k in range(3):
+        np.add.at(acc, mesh.faces[:, k], mesh._face_cross)
+    norm = np.linalg.norm(acc, axis=1, keepdims=True)
+    assert np.array_equal(mesh.vertex_normals, np.divide(acc, norm, out=np.zeros_like(acc), where=norm > 0))
+
+
+def test_geodesics_of_one_component_as_of_the_same_beside_another():
+    """The one-component shortcut (no sub-mesh) gives what the per-component path gives."""
+    sphere = _shuffled(icosphere(2), 5)
+    n = sphere.n_vertices
+    two = Mesh(np.vstack([sphere.vertices, [[5.0, 0, 0], [5.0, 1, 0], [5.0, 0, 1]]]),
+               np.vstack([sphere.faces, [[n, n + 1, n + 2]]]))
+    src = np.array([0, 7, 33])
+    one = heat_distances(sphere, src)
+    both = heat_distances(two, src)
+    assert np.array_equal(one, both[:, :n]) and np.all(np.isinf(both[:, n:]))

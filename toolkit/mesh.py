@@ -197,9 +197,10 @@ class Mesh:
     @cached_property
     def vertex_normals(self) -> NDArray[np.float64]:
         """(n, 3) float64: area-weighted unit vertex normals."""
-        acc = np.zeros((self.n_vertices, 3))
-        for k in range(3):
-            np.add.at(acc, self.faces[:, k], self._face_cross)
+        # np.bincount adds in the order np.add.at did (corner 0 of every face, then 1, then 2)
+        corners = self.faces.T.reshape(-1)
+        acc = np.column_stack([np.bincount(corners, weights=np.tile(self._face_cross[:, c], 3),
+                                           minlength=self.n_vertices) for c in range(3)])
         norm = np.linalg.norm(acc, axis=1, keepdims=True)
         return readonly(np.divide(acc, norm, out=np.zeros_like(acc), where=norm > 0))
 

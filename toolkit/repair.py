@@ -43,18 +43,15 @@ def _corner_components(faces: NDArray[np.int64]) -> tuple[int, NDArray[np.int64]
     m = faces.shape[0]
     n = np.int64(int(faces.max()) + 1 if faces.size else 1)
     corner = np.arange(3 * m).reshape(m, 3)
-    rows = []
-    for k in range(3):  # edge (k, k+1) of each face
-        a, b = faces[:, k], faces[:, (k + 1) % 3]
-        key = np.minimum(a, b) * n + np.maximum(a, b)  # sorts as the (low, high) rows
-        order = np.argsort(key, kind="stable")
-        rows.append((key[order], corner[order, k], corner[order, (k + 1) % 3], a[order]))
-    keys = np.concatenate([r[0] for r in rows])
-    ca = np.concatenate([r[1] for r in rows])  # corner at vertex a of the edge
-    cb = np.concatenate([r[2] for r in rows])  # corner at vertex b
-    va = np.concatenate([r[3] for r in rows])
+    a = faces.T.reshape(-1)  # edge (k, k+1) of every face, k = 0, 1, 2 in turn
+    b = faces[:, [1, 2, 0]].T.reshape(-1)
+    ca = corner.T.reshape(-1)  # corner at vertex a of the edge
+    cb = corner[:, [1, 2, 0]].T.reshape(-1)  # corner at vertex b
+    # one stable sort of the (low, high) keys: ties keep (k, face) order, as the former sort
+    # of each k's edges followed by a stable sort of their concatenation did
+    keys = np.minimum(a, b) * n + np.maximum(a, b)
     order = np.argsort(keys, kind="stable")
-    keys, ca, cb, va = keys[order], ca[order], cb[order], va[order]
+    keys, ca, cb, va = keys[order], ca[order], cb[order], a[order]
     same = keys[1:] == keys[:-1]  # consecutive half-edges of one edge (manifold: pairs)
     i = np.flatnonzero(same)
     low = keys[i] // n  # the edge's smaller vertex

@@ -94,9 +94,13 @@ def adaptive_rings(mesh: Mesh, radius: float, min_rings: int = 1,
     prev_nnz = np.ones(n, dtype=np.int64)
     for k in range(1, max_rings + 1):
         counts = np.diff(current.indptr)
-        reach = _row_max_distance(current, active, v)
-        stalled = counts == prev_nnz  # the ring did not grow: the component is exhausted
-        done = ((reach >= radius) | stalled) & (k >= min_rings) if k < max_rings else np.ones(active.size, bool)
+        if k >= max_rings:
+            done = np.ones(active.size, bool)
+        elif k < min_rings:  # nothing is done yet: no need to measure the rings
+            done = np.zeros(active.size, bool)
+        else:
+            stalled = counts == prev_nnz  # the ring did not grow: the component is exhausted
+            done = (_row_max_distance(current, active, v) >= radius) | stalled
         if done.any():
             blocks.append(current[np.flatnonzero(done)])
             block_rows.append(active[done])
@@ -105,7 +109,7 @@ def adaptive_rings(mesh: Mesh, radius: float, min_rings: int = 1,
         if keep.size == 0:
             break
         prev_nnz = counts[keep]
-        current = (current[keep] @ one).tocsr()
+        current = ((current[keep] if keep.size < active.size else current) @ one).tocsr()
         current.data[:] = 1  # path counts -> membership (every stored product is positive)
         active = active[keep]
     rows = np.concatenate(block_rows)
