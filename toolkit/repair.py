@@ -171,7 +171,7 @@ def make_manifold(mesh: Mesh) -> VertexMap:
     new_id[order] = np.arange(n_fans)
     new_faces = new_id[labels].reshape(-1, 3)
     to_input = fan_vertex[order]
-    split = int(n_fans - np.unique(fan_vertex).size)
+    split = int(n_fans - np.count_nonzero(np.bincount(fan_vertex, minlength=1)))
     new_faces, flipped = _orient(new_faces)
     out = Mesh(mesh.vertices[to_input], new_faces)
     from_input = np.zeros(mesh.n_vertices, dtype=np.int64)
