@@ -133,22 +133,25 @@ def _disk_faces(fields: NDArray[np.float64], faces: NDArray[np.int64], keypoints
     faces whose three corners lie within ``radius`` of the keypoint (``fields[a]`` at the
     corners), together with the faces around it.
 
-    One pass over all keypoints: which vertices lie within the radius of which keypoint
-    (k, n), gathered to the faces (k, f), and the faces around each keypoint from the
-    vertex-face incidence (issue 13, fourth part: a scan of every face's corner distances per
-    keypoint had cost 0.1-0.2 s at 10k vertices).
+    Sparse products with the vertex-face incidence: the vertices within the radius of each
+    keypoint to the faces all of whose corners they are, and the faces around each keypoint
+    (issue 13, fourth part: a scan of every face's corner distances per keypoint had cost
+    0.1-0.2 s at 10k vertices).
     """
-    inside = fields <= radius  # (k, n)
-    near = inside[:, faces[:, 0]] & inside[:, faces[:, 1]] & inside[:, faces[:, 2]]  # (k, f)
-    corner_face = np.tile(np.arange(faces.shape[0]), 3)
-    corner_vertex = faces.T.reshape(-1)
-    order = np.argsort(corner_vertex, kind="stable")
-    starts = np.searchsorted(corner_vertex[order], keypoints, side="left")
-    ends = np.searchsorted(corner_vertex[order], keypoints, side="right")
-    for a in range(keypoints.size):
-        near[a, corner_face[order[starts[a]:ends[a]]]] = True
-    rows, cols = np.nonzero(near)
-    return rows.astype(np.int64), cols.astype(np.int64)
+    k, n = fields.shape
+    m = faces.shape[0]
+    # vertex-face incidence (n, f), and how many corners of each face lie inside each disk
+    incidence = sp.csr_matrix((np.ones(3 * m, dtype=np.int32), (faces.reshape(-1), np.repeat(np.arange(m), 3))),
+                              shape=(n, m))
+    a, vtx = np.nonzero(fields <= radius)
+    inside = sp.csr_matrix((np.ones(a.size, dtype=np.int32), (a, vtx)), shape=(k, n))
+    corners_inside = (inside @ incidence).tocoo()
+    full = corners_inside.data == 3
+    ring = incidence[keypoints].tocoo()  # the faces around each keypoint
+    rows = np.concatenate([corners_inside.row[full], ring.row]).astype(np.int64)
+    cols = np.concatenate([corners_inside.col[full], ring.col]).astype(np.int64)
+    key = np.unique(rows * m + cols)  # sorted by keypoint, then face; each pair once
+    return key // m, key % m
 
 
 def keypoint_frames(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike, keypoints: ArrayLike,
