@@ -177,8 +177,10 @@ def heat_distances(mesh: Mesh, sources: ArrayLike, t_coef: float = 1.0,
             solver = pp3d.MeshHeatMethodDistanceSolver(v, f, t_coef=t_coef, use_robust=use_robust)
         except RuntimeError as exc:
             raise InvalidMeshError(f"the heat method could not be set up on this mesh: {exc}") from exc
-        d = np.stack([np.asarray(solver.compute_distance(int(i)), dtype=np.float64) for i in s])
-        return np.maximum(d, 0.0)
+        d = np.empty((s.size, v.shape[0]))
+        for row, i in enumerate(s):  # one field at a time into the result (no stacked copy)
+            d[row] = solver.compute_distance(int(i))
+        return np.maximum(d, 0.0, out=d)
 
     return _per_component(mesh, src, solve)
 

@@ -136,10 +136,11 @@ def local_frames(vertices: NDArray[np.float64], normals: NDArray[np.float64],
     n = vertices.shape[0]
     counts = np.maximum(np.diff(nbhd.indptr), 1).astype(np.float64)
     owner = _owners(nbhd.indptr)
-    p = vertices[nbhd.indices]
-    mean = _row_sums(p, nbhd.indptr) / counts[:, None]
-    d = p - mean[owner]
-    cols = [np.ascontiguousarray(d[:, i]) for i in range(3)]
+    cols = []  # per coordinate (1-d gathers): the neighbours' offsets from their mean
+    for c in range(3):
+        p = np.ascontiguousarray(vertices[:, c])[nbhd.indices]
+        mean = _segment_sum(p, nbhd.indptr) / counts
+        cols.append(p - mean[owner])
     cov = np.empty((n, 3, 3))
     for i in range(3):
         for j in range(i, 3):  # d_i d_j == d_j d_i exactly: six sums fill the symmetric matrix
@@ -178,15 +179,20 @@ def fit_quadrics(vertices: NDArray[np.float64], frames: NDArray[np.float64], nbh
     n = vertices.shape[0]
     counts = np.diff(nbhd.indptr)
     owner = _owners(nbhd.indptr)
-    rel = (vertices[nbhd.indices] - vertices[owner]) / scale
+    rel = np.empty((owner.size, 3))
+    for c in range(3):  # per coordinate: 1-d gathers
+        coord = np.ascontiguousarray(vertices[:, c])
+        rel[:, c] = (coord[nbhd.indices] - coord[owner]) / scale
     q = np.einsum("eij,ej->ei", frames[owner], rel)  # (nnz, 3) local x, y, z
     x, y, z = (np.ascontiguousarray(q[:, c]) for c in range(3))
     basis = [0.5 * x * x, x * y, 0.5 * y * y, x, y, np.ones_like(x)]
     # the normal equations, one segment sum per entry (no (nnz, 21) array of products)
     ata = np.empty((n, 6, 6))
     for i, j in _PAIRS:
-        ata[:, i, j] = ata[:, j, i] = _segment_sum(basis[i] * basis[j], nbhd.indptr)
-    atb = np.column_stack([_segment_sum(b * z, nbhd.indptr) for b in basis])
+        # basis[5] is 1: b * 1 == b exactly, and a sum of ones is the count
+        term = basis[i] if j == 5 else basis[i] * basis[j]
+        ata[:, i, j] = ata[:, j, i] = counts if i == j == 5 else _segment_sum(term, nbhd.indptr)
+    atb = np.column_stack([_segment_sum(b * z, nbhd.indptr) for b in basis[:5]] + [_segment_sum(z, nbhd.indptr)])
     valid = counts >= 6
     # a tiny ridge keeps the solve defined where a neighbourhood is degenerate (e.g. collinear)
     # (relative to each diagonal entry, so the bias is ~1e-12 of each coefficient's scale)

@@ -47,12 +47,17 @@ def _row_max_distance(nbhd: sp.csr_matrix, rows: NDArray[np.int64],
     """Largest distance from vertex ``rows[i]`` to the vertices marked in row ``i`` of ``nbhd``."""
     counts = np.diff(nbhd.indptr)
     owner = np.repeat(rows, counts)
-    diff = vertices[nbhd.indices] - vertices[owner]
-    x, y, z = diff[:, 0], diff[:, 1], diff[:, 2]
-    d = np.sqrt(x * x + y * y + z * z)  # np.linalg.norm(diff, axis=1) to the last bit, faster
+    squared = np.zeros(nbhd.indices.size)  # what np.linalg.norm(diff, axis=1) takes the root of
+    for c in range(3):  # one coordinate at a time: 1-d gathers, the same sums in the same order
+        coord = np.ascontiguousarray(vertices[:, c])
+        delta = coord[nbhd.indices] - coord[owner]
+        delta *= delta
+        squared += delta
     out = np.zeros(rows.size)
     nonempty = counts > 0
-    out[nonempty] = np.maximum.reduceat(d, nbhd.indptr[:-1][nonempty])
+    # the root of the largest square: the largest root, to the last bit (a correctly rounded
+    # square root never decreases), for one root a row instead of one an entry
+    out[nonempty] = np.sqrt(np.maximum.reduceat(squared, nbhd.indptr[:-1][nonempty]))
     return out
 
 
