@@ -115,6 +115,25 @@ def _row_sums(values: NDArray[np.float64], indptr: NDArray[np.int64]) -> NDArray
     return out.reshape((indptr.size - 1,) + values.shape[1:])
 
 
+BLOCK_ENTRIES = 16384
+"""Neighbourhood entries per block in :func:`local_frames` and :func:`fit_quadrics`: the rows
+are processed a block at a time so that each block's temporaries (a dozen arrays of
+16k doubles, 128 KB each) stay in cache. Every row's numbers are computed by the same
+operations in the same order as in one pass (each row's sums and solve are its own), so the
+results are the same to the last bit (the tests compare). Chosen on cat0 at 10k, checked on
+kid03 (both 215k/190k entries; frames + fit, CPU time, best of five, loaded shared machine):
+blocks of 4k entries 52 / 46 ms, 16k 42 / 38 ms, 64k 47 / 43 ms, one pass 59 / 49 ms."""
+
+
+def _row_blocks(indptr: NDArray[np.int64], entries: int = BLOCK_ENTRIES) -> list[tuple[int, int]]:
+    """Consecutive row ranges ``[r0, r1)`` of a CSR matrix with about ``entries`` stored entries
+    each (at least one row a block)."""
+    n = indptr.size - 1
+    cuts = np.searchsorted(indptr, np.arange(entries, int(indptr[-1]), entries), side="left")
+    bounds = np.unique(np.concatenate([[0], np.clip(cuts, 1, n), [n]])) if n else np.array([0])
+    return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+
+
 def local_frames(vertices: NDArray[np.float64], normals: NDArray[np.float64],
                  nbhd: sp.csr_matrix) -> NDArray[np.float64]:
     """PCA frames of the neighbourhoods.
@@ -134,18 +153,23 @@ def local_frames(vertices: NDArray[np.float64], normals: NDArray[np.float64],
         ``z . normals[i] >= 0``.
     """
     n = vertices.shape[0]
-    counts = np.maximum(np.diff(nbhd.indptr), 1).astype(np.float64)
-    owner = _owners(nbhd.indptr)
-    cols = []  # per coordinate (1-d gathers): the neighbours' offsets from their mean
-    for c in range(3):
-        p = np.ascontiguousarray(vertices[:, c])[nbhd.indices]
-        mean = _segment_sum(p, nbhd.indptr) / counts
-        cols.append(p - mean[owner])
+    coords = [np.ascontiguousarray(vertices[:, c]) for c in range(3)]
     cov = np.empty((n, 3, 3))
-    for i in range(3):
-        for j in range(i, 3):  # d_i d_j == d_j d_i exactly: six sums fill the symmetric matrix
-            cov[:, i, j] = cov[:, j, i] = _segment_sum(cols[i] * cols[j], nbhd.indptr)
-    cov /= counts[:, None, None]
+    for r0, r1 in _row_blocks(nbhd.indptr):
+        indptr = nbhd.indptr[r0:r1 + 1] - nbhd.indptr[r0]
+        indices = nbhd.indices[nbhd.indptr[r0]:nbhd.indptr[r1]]
+        counts = np.maximum(np.diff(indptr), 1).astype(np.float64)
+        owner = _owners(indptr)
+        cols = []  # per coordinate (1-d gathers): the neighbours' offsets from their mean
+        for coord in coords:
+            p = coord[indices]
+            mean = _segment_sum(p, indptr) / counts
+            cols.append(p - mean[owner])
+        block = cov[r0:r1]
+        for i in range(3):
+            for j in range(i, 3):  # d_i d_j == d_j d_i exactly: six sums fill the symmetric matrix
+                block[:, i, j] = block[:, j, i] = _segment_sum(cols[i] * cols[j], indptr)
+        block /= counts[:, None, None]
     _, vec = np.linalg.eigh(cov)  # ascending eigenvalues; columns are eigenvectors
     z = vec[:, :, 0]
     flip = np.einsum("ij,ij->i", z, normals) < 0
@@ -177,31 +201,44 @@ def fit_quadrics(vertices: NDArray[np.float64], frames: NDArray[np.float64], nbh
         False where the neighbourhood has fewer than 6 points.
     """
     n = vertices.shape[0]
-    counts = np.diff(nbhd.indptr)
-    owner = _owners(nbhd.indptr)
+    valid = np.diff(nbhd.indptr) >= 6
+    coeffs = np.zeros((n, 6))
+    coords = [np.ascontiguousarray(vertices[:, c]) for c in range(3)]
+    for r0, r1 in _row_blocks(nbhd.indptr):
+        indptr = nbhd.indptr[r0:r1 + 1] - nbhd.indptr[r0]
+        indices = nbhd.indices[nbhd.indptr[r0]:nbhd.indptr[r1]]
+        coeffs[r0:r1] = _fit_rows(coords, frames, indptr, indices, r0, scale, valid[r0:r1])
+    return coeffs, valid
+
+
+def _fit_rows(coords: list[NDArray[np.float64]], frames: NDArray[np.float64], indptr: NDArray[np.int64],
+              indices: NDArray[np.int64], first: int, scale: float, valid: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """:func:`fit_quadrics` for the rows ``first, first + 1, ...`` given by ``indptr`` (r + 1,)
+    and ``indices``; ``coords`` the vertices' three coordinates, each contiguous -> (r, 6)."""
+    r = indptr.size - 1
+    counts = np.diff(indptr)
+    owner = first + _owners(indptr)
     rel = np.empty((owner.size, 3))
-    for c in range(3):  # per coordinate: 1-d gathers
-        coord = np.ascontiguousarray(vertices[:, c])
-        rel[:, c] = (coord[nbhd.indices] - coord[owner]) / scale
+    for c, coord in enumerate(coords):  # per coordinate: 1-d gathers
+        rel[:, c] = (coord[indices] - coord[owner]) / scale
     q = np.einsum("eij,ej->ei", frames[owner], rel)  # (nnz, 3) local x, y, z
     x, y, z = (np.ascontiguousarray(q[:, c]) for c in range(3))
     basis = [0.5 * x * x, x * y, 0.5 * y * y, x, y, np.ones_like(x)]
     # the normal equations, one segment sum per entry (no (nnz, 21) array of products)
-    ata = np.empty((n, 6, 6))
+    ata = np.empty((r, 6, 6))
     for i, j in _PAIRS:
         # basis[5] is 1: b * 1 == b exactly, and a sum of ones is the count
         term = basis[i] if j == 5 else basis[i] * basis[j]
-        ata[:, i, j] = ata[:, j, i] = counts if i == j == 5 else _segment_sum(term, nbhd.indptr)
-    atb = np.column_stack([_segment_sum(b * z, nbhd.indptr) for b in basis[:5]] + [_segment_sum(z, nbhd.indptr)])
-    valid = counts >= 6
+        ata[:, i, j] = ata[:, j, i] = counts if i == j == 5 else _segment_sum(term, indptr)
+    atb = np.column_stack([_segment_sum(b * z, indptr) for b in basis[:5]] + [_segment_sum(z, indptr)])
     # a tiny ridge keeps the solve defined where a neighbourhood is degenerate (e.g. collinear)
     # (relative to each diagonal entry, so the bias is ~1e-12 of each coefficient's scale)
     diag = np.einsum("nii->ni", ata)
     diag += 1e-12 * diag + 1e-300
-    coeffs = np.zeros((n, 6))
+    out = np.zeros((r, 6))
     if valid.any():
-        coeffs[valid] = np.linalg.solve(ata[valid], atb[valid][:, :, None])[:, :, 0]
-    return coeffs, valid
+        out[valid] = np.linalg.solve(ata[valid], atb[valid][:, :, None])[:, :, 0]
+    return out
 
 
 def harris_from_quadrics(coeffs: NDArray[np.float64], k: float) -> NDArray[np.float64]:
