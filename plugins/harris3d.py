@@ -121,7 +121,7 @@ are processed a block at a time so that each block's temporaries (a dozen arrays
 16k doubles, 128 KB each) stay in cache. Every row's numbers are computed by the same
 operations in the same order as in one pass (each row's sums and solve are its own), so the
 results are the same to the last bit (the tests compare). Chosen on cat0 at 10k, checked on
-kid03 (both 215k/190k entries; frames + fit, CPU time, best of five, loaded shared machine):
+kid03 (215k and 187k entries; frames + fit, CPU time, best of five, loaded shared machine):
 blocks of 4k entries 52 / 46 ms, 16k 42 / 38 ms, 64k 47 / 43 ms, one pass 59 / 49 ms."""
 
 
