@@ -95,6 +95,19 @@ def test_unique_rows_is_numpy_unique_axis_0(seed):
     assert np.array_equal(got[2], counts)
 
 
+@pytest.mark.parametrize("rows", [
+    np.array([[2 ** 64 - 1, 3], [2 ** 64 - 1, 3], [0, 1]], dtype=np.uint64),  # beyond int64
+    np.array([[-2 ** 62, 5], [2 ** 62, 5], [-2 ** 62, 5]]),  # a range too wide to pack
+    np.array([[-128, 127], [127, -128], [-128, 127]], dtype=np.int8),  # narrow: no wrap-around
+    np.array([[250, 3], [7, 3], [250, 3]], dtype=np.uint8),
+])
+def test_unique_rows_at_the_ends_of_integer_ranges(rows):
+    _, first, inverse, counts = np.unique(rows, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    got = unique_rows(rows)
+    assert np.array_equal(got[0], first) and np.array_equal(got[1], inverse.reshape(-1))
+    assert np.array_equal(got[2], counts)
+
+
 def test_unique_rows_of_nothing():
     first, inverse, counts = unique_rows(np.zeros((0, 3), dtype=np.int64))
     assert first.size == inverse.size == counts.size == 0

@@ -17,18 +17,22 @@ __all__ = ["Mesh", "unique_rows", "edge_keys"]
 
 
 def _packed_keys(rows: NDArray[np.integer]) -> NDArray[np.int64] | None:
-    """One int64 per row of a small non-negative integer array that sorts like the rows
-    (lexicographically), or None when the rows' range does not fit 63 bits."""
+    """One int64 per row of an integer array that sorts like the rows (lexicographically), or
+    None when the product of the columns' ranges does not fit 62 bits."""
     if rows.shape[1] == 0 or rows.shape[0] == 0:
         return None
-    lo = rows.min(axis=0).astype(np.int64)
-    span = rows.max(axis=0).astype(np.int64) - lo + 1
-    if float(np.prod(span.astype(np.float64))) >= 2.0 ** 62:
+    lo = [int(x) for x in rows.min(axis=0)]  # Python ints: no overflow whatever the dtype
+    span = [int(x) - a + 1 for x, a in zip(rows.max(axis=0), lo)]
+    total = 1
+    for s in span:
+        total *= s
+    if total >= 2 ** 62:
         return None
     key = np.zeros(rows.shape[0], dtype=np.int64)
     for c in range(rows.shape[1]):
         key *= span[c]
-        key += rows[:, c].astype(np.int64) - lo[c]
+        col = rows[:, c] if rows.dtype.itemsize == 8 else rows[:, c].astype(np.int64)
+        key += (col - col.dtype.type(lo[c])).astype(np.int64)  # in [0, span) by the check above
     return key
 
 
