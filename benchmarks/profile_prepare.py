@@ -14,8 +14,8 @@ original with the default 10k target. ``--profile N`` prints the N most expensiv
 from __future__ import annotations
 
 import argparse
-import cProfile
 import contextlib
+import cProfile
 import pstats
 import time
 from collections.abc import Iterator

@@ -16,9 +16,9 @@ import scipy.sparse as sp
 from conftest import data_path, icosphere
 
 from hiercorr import Mesh
+from hiercorr.mesh import edge_keys, unique_rows
 from hiercorr.meshfiles import _merge_duplicate_vertices as _old_merge_duplicate_vertices
 from hiercorr.meshfiles import read_mesh
-from hiercorr.mesh import edge_keys, unique_rows
 from hiercorr.orientation import _unit, face_gradients, keypoint_frames, outward_sign
 from hiercorr.plugins import harris3d
 from hiercorr.plugins.geodesics import heat_distances

@@ -16,7 +16,7 @@ from .errors import InvalidMeshError
 __all__ = ["Mesh", "unique_rows", "edge_keys"]
 
 
-def _packed_keys(rows: NDArray[np.integer]) -> NDArray[np.int64] | None:
+def _packed_keys(rows: NDArray[np.generic]) -> NDArray[np.int64] | None:
     """One int64 per row of an integer array that sorts like the rows (lexicographically), or
     None when the product of the columns' ranges does not fit 62 bits."""
     if rows.shape[1] == 0 or rows.shape[0] == 0:
@@ -32,7 +32,8 @@ def _packed_keys(rows: NDArray[np.integer]) -> NDArray[np.int64] | None:
     for c in range(rows.shape[1]):
         key *= span[c]
         col = rows[:, c] if rows.dtype.itemsize == 8 else rows[:, c].astype(np.int64)
-        key += (col - col.dtype.type(lo[c])).astype(np.int64)  # in [0, span) by the check above
+        low = np.asarray(lo[c]).astype(col.dtype)  # in the column's own type (uint64 stays exact)
+        key += np.subtract(col, low).astype(np.int64)  # in [0, span) by the check above
     return key
 
 
