@@ -22,6 +22,7 @@ Everything is a pure function on arrays.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import OrientationError
@@ -93,22 +94,64 @@ def face_gradients(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike) -> 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     u = np.asarray(fields, dtype=np.float64)
+    return _apply_basis(u, f, _gradient_basis(v, f))
+
+
+def _gradient_basis(v: NDArray[np.float64], f: NDArray[np.int64]) -> NDArray[np.float64]:
+    """(3, f, 3): ``basis[i]`` the gradient of the hat function of each face's corner ``i``,
+    ``(N x e_i) / (2 A)`` (zero on degenerate faces). Face by face, so the rows of a subset of
+    faces are those of the whole mesh to the last bit."""
     p = v[f]
     cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     dbl = np.linalg.norm(cross, axis=1)
     nrm = np.divide(cross, dbl[:, None], out=np.zeros_like(cross), where=dbl[:, None] > 0)
-    out = np.zeros((u.shape[0], f.shape[0], 3))
+    basis = np.zeros((3, f.shape[0], 3))
     for i in range(3):
         edge = p[:, (i + 2) % 3] - p[:, (i + 1) % 3]
-        basis = np.divide(np.cross(nrm, edge), dbl[:, None], out=np.zeros_like(edge),
-                          where=dbl[:, None] > 0)
-        out += u[:, f[:, i]][:, :, None] * basis[None]
+        np.divide(np.cross(nrm, edge), dbl[:, None], out=basis[i], where=dbl[:, None] > 0)
+    return basis
+
+
+def _apply_basis(u: NDArray[np.float64], f: NDArray[np.int64], basis: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(k, f, 3) gradients of the fields ``u`` (k, n) on faces ``f`` (f, 3) with their
+    :func:`_gradient_basis` (3, f, 3)."""
+    corner = [u[:, f[:, i]] for i in range(3)]  # (k, f) field values at each corner
+    out = np.empty((u.shape[0], f.shape[0], 3))
+    for c in range(3):  # one coordinate at a time: long inner loops, the same sums in the same order
+        out[:, :, c] = corner[0] * basis[0][:, c] + corner[1] * basis[1][:, c] + corner[2] * basis[2][:, c]
     return out
 
 
 def _unit(x: NDArray[np.float64]) -> NDArray[np.float64]:
     norm = np.linalg.norm(x, axis=-1, keepdims=True)
     return np.divide(x, norm, out=np.zeros_like(x), where=norm > 1e-12)
+
+
+def _disk_faces(fields: NDArray[np.float64], faces: NDArray[np.int64], keypoints: NDArray[np.int64],
+                radius: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The (keypoint, face) pairs of the averaging disks, sorted by keypoint then face: the
+    faces whose three corners lie within ``radius`` of the keypoint (``fields[a]`` at the
+    corners), together with the faces around it.
+
+    Sparse products with the vertex-face incidence: the vertices within the radius of each
+    keypoint to the faces all of whose corners they are, and the faces around each keypoint
+    (issue 13, fourth part: a scan of every face's corner distances per keypoint had cost
+    0.1-0.2 s at 10k vertices).
+    """
+    k, n = fields.shape
+    m = faces.shape[0]
+    # vertex-face incidence (n, f), and how many corners of each face lie inside each disk
+    incidence = sp.csr_matrix((np.ones(3 * m, dtype=np.int32), (faces.reshape(-1), np.repeat(np.arange(m), 3))),
+                              shape=(n, m))
+    a, vtx = np.nonzero(fields <= radius)
+    inside = sp.csr_matrix((np.ones(a.size, dtype=np.int32), (a, vtx)), shape=(k, n))
+    corners_inside = (inside @ incidence).tocoo()
+    full = corners_inside.data == 3
+    ring = incidence[keypoints].tocoo()  # the faces around each keypoint
+    rows = np.concatenate([corners_inside.row[full], ring.row]).astype(np.int64)
+    cols = np.concatenate([corners_inside.col[full], ring.col]).astype(np.int64)
+    key = np.unique(rows * m + cols)  # sorted by keypoint, then face; each pair once
+    return key // m, key % m
 
 
 def keypoint_frames(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike, keypoints: ArrayLike,
@@ -156,20 +199,24 @@ def keypoint_frames(vertices: ArrayLike, faces: ArrayLike, fields: ArrayLike, ke
     sign = outward_sign(v, f)
     p = v[f]
     cross = sign * np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # area-weighted, outward
-    directions = np.zeros((k, k, 3))
-    normals = np.zeros((k, 3))
-    for a in range(k):
-        near = d[a][f].max(axis=1) <= radius  # faces inside the disk around keypoint a
-        near |= (f == kp[a]).any(axis=1)  # and always its one-ring
-        fa = np.flatnonzero(near)
-        w = np.linalg.norm(cross[fa], axis=1)
-        n = _unit(cross[fa].sum(axis=0))
-        g = face_gradients(v, f[fa], d)  # (k, |disk|, 3), independent of the winding
-        g = np.einsum("kfi,f->ki", g, w) / max(float(w.sum()), 1e-300)
-        g = -(g - (g @ n)[:, None] * n[None, :])
-        directions[a] = _unit(g)
-        directions[a, a] = 0.0
-        normals[a] = n
+    rows, cols = _disk_faces(d, f, kp, radius)  # (keypoint, disk face) pairs
+    in_disk = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(k, f.shape[0]))
+    area = np.linalg.norm(cross, axis=1)  # twice each face's area: the averaging weight
+    normals = _unit(in_disk @ cross)
+    total = np.maximum(in_disk @ area, 1e-300)
+    # the area-weighted mean gradient of every field over a disk is linear in the fields:
+    # sum over the disk's faces f and corners i of area_f basis_i[f] d[:, f_i]; gather those
+    # weights per (disk, coordinate) and vertex, then one sparse product with the fields
+    basis = _gradient_basis(v, f)  # (3, faces, 3)
+    corner = np.repeat(cols, 3) * 3 + np.tile(np.arange(3), cols.size)  # (pair, corner i) -> face corner
+    weight = (area[cols][:, None, None] * basis[:, cols].transpose(1, 0, 2)).reshape(-1, 3)  # (pairs*3, 3)
+    w_rows = (3 * np.repeat(rows, 3))[:, None] + np.arange(3)[None, :]  # row 3 a + coordinate
+    w_cols = np.broadcast_to(f.reshape(-1)[corner][:, None], w_rows.shape)
+    weights = sp.csr_matrix((weight.reshape(-1), (w_rows.reshape(-1), w_cols.reshape(-1))), shape=(3 * k, v.shape[0]))
+    g = (weights @ d.T).reshape(k, 3, k).transpose(0, 2, 1) / total[:, None, None]  # (k, k, 3)
+    g = -(g - np.einsum("pqi,pi->pq", g, normals)[:, :, None] * normals[:, None, :])
+    directions = _unit(g)
+    directions[np.arange(k), np.arange(k)] = 0.0
     return directions, normals
 
 

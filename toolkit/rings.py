@@ -47,10 +47,17 @@ def _row_max_distance(nbhd: sp.csr_matrix, rows: NDArray[np.int64],
     """Largest distance from vertex ``rows[i]`` to the vertices marked in row ``i`` of ``nbhd``."""
     counts = np.diff(nbhd.indptr)
     owner = np.repeat(rows, counts)
-    d = np.linalg.norm(vertices[nbhd.indices] - vertices[owner], axis=1)
+    squared = np.zeros(nbhd.indices.size)  # what np.linalg.norm(diff, axis=1) takes the root of
+    for c in range(3):  # one coordinate at a time: 1-d gathers, the same sums in the same order
+        coord = np.ascontiguousarray(vertices[:, c])
+        delta = coord[nbhd.indices] - coord[owner]
+        delta *= delta
+        squared += delta
     out = np.zeros(rows.size)
     nonempty = counts > 0
-    out[nonempty] = np.maximum.reduceat(d, nbhd.indptr[:-1][nonempty])
+    # the root of the largest square: the largest root, to the last bit (a correctly rounded
+    # square root never decreases), for one root a row instead of one an entry
+    out[nonempty] = np.sqrt(np.maximum.reduceat(squared, nbhd.indptr[:-1][nonempty]))
     return out
 
 
@@ -92,9 +99,13 @@ def adaptive_rings(mesh: Mesh, radius: float, min_rings: int = 1,
     prev_nnz = np.ones(n, dtype=np.int64)
     for k in range(1, max_rings + 1):
         counts = np.diff(current.indptr)
-        reach = _row_max_distance(current, active, v)
-        stalled = counts == prev_nnz  # the ring did not grow: the component is exhausted
-        done = ((reach >= radius) | stalled) & (k >= min_rings) if k < max_rings else np.ones(active.size, bool)
+        if k >= max_rings:
+            done = np.ones(active.size, bool)
+        elif k < min_rings:  # nothing is done yet: no need to measure the rings
+            done = np.zeros(active.size, bool)
+        else:
+            stalled = counts == prev_nnz  # the ring did not grow: the component is exhausted
+            done = (_row_max_distance(current, active, v) >= radius) | stalled
         if done.any():
             blocks.append(current[np.flatnonzero(done)])
             block_rows.append(active[done])
@@ -103,7 +114,8 @@ def adaptive_rings(mesh: Mesh, radius: float, min_rings: int = 1,
         if keep.size == 0:
             break
         prev_nnz = counts[keep]
-        current = ((current[keep] @ one) != 0).astype(np.int32).tocsr()
+        current = ((current[keep] if keep.size < active.size else current) @ one).tocsr()
+        current.data[:] = 1  # path counts -> membership (every stored product is positive)
         active = active[keep]
     rows = np.concatenate(block_rows)
     stacked = sp.vstack(blocks, format="csr")
