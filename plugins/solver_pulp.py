@@ -297,6 +297,12 @@ class PulpSolver:
         Nodes the presolve branch and bound may explore before the problem goes to the ILP
         (0: no presolve search, only the local-search warm start). A node budget, not a time,
         so the path taken is the same on a fast or a loaded machine.
+    presolve_bound : {"hahn_grant", "gl"}
+        The presolve's bound: "hahn_grant" (inner linear assignments that see the column
+        constraints, their column slacks taken back at each node; compiled with numba, "gl"
+        without it) or "gl" (per-row minima, the bound before issue 13's fourth part). Same
+        optimum; on the TOSCA leaf IQPs "hahn_grant" proves every one within the node budget,
+        "gl" leaves five open (docs/benchmarks.md, "Issue 13, fourth part").
     ilp_after_presolve : bool
         Hand a problem the presolve did not close within ``presolve_nodes`` to the ILP (whose
         stop is the time limit, so its answer can depend on the machine's load). False returns
@@ -312,6 +318,7 @@ class PulpSolver:
     node_limit: int = 0
     enumerate_below: int = 720
     presolve_nodes: int = 50_000
+    presolve_bound: str = "hahn_grant"
     ilp_after_presolve: bool = False
 
     def __post_init__(self) -> None:
@@ -321,6 +328,7 @@ class PulpSolver:
         check_bool(self.name, "ilp_after_presolve", self.ilp_after_presolve)
         check_choice(self.name, "linearization", self.linearization, tuple(_BUILDERS))
         check_choice(self.name, "backend", self.backend, ("auto", "highs", "cbc"))
+        check_choice(self.name, "presolve_bound", self.presolve_bound, ("hahn_grant", "gl"))
         check_float(self.name, "time_limit", self.time_limit, low=0.0, closed="neither")
         check_float(self.name, "mip_gap", self.mip_gap, low=0.0, high=1.0, closed="left")
 
@@ -370,7 +378,8 @@ class PulpSolver:
         sel, value = local_search(space, space.index(warm))
         nodes = 0
         if self.presolve_nodes:
-            res = branch_and_bound(space, sel, node_limit=self.presolve_nodes, deadline=deadline)
+            res = branch_and_bound(space, sel, node_limit=self.presolve_nodes, deadline=deadline,
+                                   bound=self.presolve_bound)
             sel, value, nodes = res.sel, res.value, res.nodes
             if res.proven:
                 return self._done(problem, space.cols[sel], "optimal", "presolve",

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from . import qap_compiled
 from ._arrays import readonly
 from .errors import SolverError
 from .iqp import IQPProblem
@@ -59,6 +60,10 @@ ASCENT_ITERATIONS = 10
 
 NODE_ASCENT = 0
 """Default iterations of the same ascent on each node's subproblem."""
+
+HAHN_GRANT_ITERATIONS = 100
+"""Most iterations of the Hahn-Grant ascent (``bound="hahn_grant"``); it stops earlier when an
+iteration gains less than a relative 1e-9."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -446,12 +451,14 @@ def _gl_costs(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[
 
 
 def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairSpace,
-                free: NDArray[np.int64], n_free_rows: int, ascent: int = 0
+                free: NDArray[np.int64], n_free_rows: int, ascent: int = 0,
+                extra: NDArray[np.float64] | None = None
                 ) -> tuple[float, NDArray[np.int64] | None, NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
     """Bound of a node from its free pairs: (bound, completing pairs or None, h, row runs, the
     free pairs that remain after dropping those without a completion).
 
     ``n_free_rows`` rows are unfixed; if some has no free pair left the node is infeasible.
+    ``extra`` (one per free pair, without ``ascent``) is added to the free pairs' bound costs.
     """
     empty = np.zeros(0, dtype=np.int64)
     if free.size == 0:
@@ -478,6 +485,8 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairS
         h = lin + mins.sum(axis=1)
     else:
         h = _gl_costs(wb, base, free, rows[seg], seg)
+        if extra is not None:
+            h = h + extra
     bound, chosen = _lap_bound(space, free, run, seg, h)
     return bound + const, chosen, h, seg, free
 
@@ -508,7 +517,8 @@ def _lap_bound(space: PairSpace, free: NDArray[np.int64], r_of: NDArray[np.int64
 
 def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = None, *,
                      node_limit: int = 0, deadline: float = math.inf,
-                     ascent: int = ASCENT_ITERATIONS, node_ascent: int = NODE_ASCENT) -> BranchAndBoundResult:
+                     ascent: int = ASCENT_ITERATIONS, node_ascent: int = NODE_ASCENT,
+                     bound: str = "gl") -> BranchAndBoundResult:
     """Depth-first branch and bound on the assignment with the Gilmore-Lawler bound of the
     :func:`reformulate` form of the objective (same value for every feasible assignment).
 
@@ -534,6 +544,12 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         bound on the problem as given).
     node_ascent : int
         Iterations of the same ascent on each node's subproblem.
+    bound : {"gl", "hahn_grant"}
+        "gl": the row-minima ascent of :func:`reformulate` (``ascent`` iterations).
+        "hahn_grant": the Hahn-Grant ascent with inner linear assignments
+        (:func:`hiercorr.qap_compiled.hahn_grant`, ``HAHN_GRANT_ITERATIONS``), whose column
+        slacks each node takes back on the columns its completions must leave unused; needs
+        numba, falls back to "gl" without it. Same optimum, fewer nodes.
 
     Returns
     -------
@@ -553,7 +569,7 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         if incumbent is not None and np.all(back[np.asarray(incumbent)] >= 0):
             start = back[np.asarray(incumbent)]
         res = branch_and_bound(restrict(space, keep), start, node_limit=node_limit, deadline=deadline,
-                               ascent=ascent, node_ascent=node_ascent)
+                               ascent=ascent, node_ascent=node_ascent, bound=bound)
         if incumbent is not None and start is None and space.value(np.asarray(incumbent)) <= res.value:
             return BranchAndBoundResult(sel=np.array(incumbent, dtype=np.int64), value=space.value(np.asarray(incumbent)),
                                         proven=res.proven, nodes=res.nodes, root_bound=res.root_bound,
@@ -561,7 +577,16 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         return BranchAndBoundResult(sel=idx[res.sel], value=res.value, proven=res.proven, nodes=res.nodes,
                                     root_bound=res.root_bound, stopped_by=res.stopped_by)
     n = space.n
-    const, lin2, wb = reformulate(space, ascent)
+    slack = None
+    if bound == "hahn_grant" and qap_compiled.AVAILABLE and n > 1:
+        slack = qap_compiled.hahn_grant(_blocked(space), space.lin, space.rows, space.cols, HAHN_GRANT_ITERATIONS)
+        const, lin2, wb = slack.const, slack.lin, slack.c
+    else:
+        if bound not in ("gl", "hahn_grant"):
+            raise SolverError(f"bound must be 'gl' or 'hahn_grant', got {bound!r}")
+        const, lin2, wb = reformulate(space, ascent)
+    n_cols = 0 if slack is None else int(slack.lead_slack.size)
+    col_fixed = np.zeros(n_cols, dtype=bool)
     best_sel = None if incumbent is None else np.array(incumbent, dtype=np.int64)
     best_val = math.inf if best_sel is None else space.value(best_sel)
     nodes = 0
@@ -569,7 +594,8 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
     root_bound = math.inf
     fixed = np.full(n, -1, dtype=np.int64)
 
-    def visit(base: NDArray[np.float64], free: NDArray[np.int64], g: float, depth: int) -> None:
+    def visit(base: NDArray[np.float64], free: NDArray[np.int64], g: float, depth: int,
+              wsum: NDArray[np.float64]) -> None:
         nonlocal best_sel, best_val, nodes, stopped, root_bound
         nodes += 1
         if node_limit and nodes > node_limit:
@@ -578,8 +604,11 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         if time.perf_counter() > deadline:
             stopped = "time"
             return
-        bound, chosen, h, seg, free = _node_bound(wb, base, space, free, n - depth, node_ascent)
-        bound += g + const
+        extra, taken = None, 0.0
+        if slack is not None and free.size:
+            extra, taken = _slack_bounds(slack, wsum, col_fixed, free, n - depth)
+        bound, chosen, h, seg, free = _node_bound(wb, base, space, free, n - depth, node_ascent, extra)
+        bound += g + const + taken
         if nodes == 1:
             root_bound = bound
         if chosen is None or not np.isfinite(bound):
@@ -596,6 +625,12 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
             if bound >= value - tol:
                 return
         if seg.size == 1:
+            if slack is not None:  # the bound is not the leaves' value: evaluate each
+                for p in free:
+                    cand[space.rows[p]] = p
+                    value = space.value(cand)
+                    if value < best_val - 1e-9 * max(1.0, abs(best_val)):
+                        best_sel, best_val = cand.copy(), value
             return  # one free row: the bound's assignment is the best leaf
         counts = np.diff(seg, append=free.size)
         # fail first: the free row whose second-cheapest pair is dearest (chosen against the
@@ -614,18 +649,48 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
             keep = np.isfinite(wb[p, free])
             keep[lo:hi] = False
             fixed[space.rows[p]] = p
-            visit(base + wb[p] + wb[:, p], free[keep], g + float(base[p]), depth + 1)
+            if slack is not None:
+                col_fixed[slack.col_index[p]] = True
+                visit(base + wb[p] + wb[:, p], free[keep], g + float(base[p]), depth + 1, wsum + slack.col_slack[p])
+                col_fixed[slack.col_index[p]] = False
+            else:
+                visit(base + wb[p] + wb[:, p], free[keep], g + float(base[p]), depth + 1, wsum)
             fixed[space.rows[p]] = -1
             if best_val < math.inf and bound >= best_val - 1e-9 * max(1.0, abs(best_val)):
                 return
 
-    visit(lin2, np.arange(space.size, dtype=np.int64), 0.0, 0)
+    visit(lin2, np.arange(space.size, dtype=np.int64), 0.0, 0,
+          np.zeros(0) if slack is None else slack.lead_slack.copy())
     if best_sel is None:
         if stopped:
             raise SolverError(f"no feasible assignment found before the search stopped ({stopped})")
         raise SolverError(f"the IQP is infeasible: no assignment of all {n} rows to distinct allowed columns")
     return BranchAndBoundResult(sel=best_sel, value=float(best_val), proven=not stopped, nodes=nodes,
                                 root_bound=float(root_bound), stopped_by=stopped)
+
+
+def _slack_bounds(slack: qap_compiled.HahnGrant, wsum: NDArray[np.float64], col_fixed: NDArray[np.bool_],
+                  free: NDArray[np.int64], n_free_rows: int) -> tuple[NDArray[np.float64], float]:
+    """What a node of the Hahn-Grant form takes back of the column slacks: (per free pair, for
+    the fixed pairs and the leader together).
+
+    ``wsum`` (nc,) is the leader's slack plus the fixed pairs'. A column that neither a fixed
+    nor a free pair uses stays unused; of the K columns of the free pairs exactly
+    ``n_free_rows`` get used, so at least the K - n_free_rows cheapest of their slacks stay.
+    """
+    in_free = np.zeros(col_fixed.size, dtype=bool)
+    in_free[slack.col_index[free]] = True
+    sure = ~(in_free | col_fixed)
+    k_free = int(in_free.sum())
+    rest = k_free - n_free_rows
+    q = slack.col_slack[free]
+    extra = q[:, sure].sum(axis=1)
+    taken = float(wsum[sure].sum())
+    if rest > 0:
+        qf = q[:, in_free]
+        extra += np.partition(qf, rest - 1, axis=1)[:, :rest].sum(axis=1)
+        taken += float(np.partition(wsum[in_free], rest - 1)[:rest].sum())
+    return extra, taken
 
 
 def pair_lower_bounds(space: PairSpace, ascent: int = ASCENT_ITERATIONS) -> NDArray[np.float64]:

@@ -1,0 +1,276 @@
+"""Compiled kernels of the IQP presolve (numba): a linear assignment that returns its duals, and
+the Hahn-Grant dual ascent built on it.
+
+:func:`lap_duals` is the shortest augmenting path algorithm of Crouse (2016), the one behind
+``scipy.optimize.linear_sum_assignment``, written out because scipy does not return the dual
+variables the ascent needs. :func:`hahn_grant` is the ascent of :func:`hiercorr.qap.reformulate`
+with an inner linear assignment per pair in place of per-row minima: it sees the column
+constraints, which carry the gap between the row-minima bound and the optimum on the matcher's
+leaf IQPs (docs/benchmarks.md, "Issue 13, fourth part").
+
+numba is imported lazily: :data:`AVAILABLE` is False when it is missing or fails to compile, and
+:mod:`hiercorr.qap` then keeps its numpy row-minima ascent (the same optima, weaker bounds, so
+more nodes). The first call of a process compiles (or loads from numba's on-disk cache).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["AVAILABLE", "HahnGrant", "lap_duals", "hahn_grant"]
+
+log = logging.getLogger(__name__)
+
+try:  # pragma: no cover - exercised through AVAILABLE
+    import numba
+
+    _njit: Any = numba.njit(cache=True, nogil=True)
+    AVAILABLE = True
+except Exception as exc:  # noqa: BLE001 - any import failure means "no compiled path"
+    log.debug("numba unavailable (%s): the presolve uses its numpy ascent", exc)
+    AVAILABLE = False
+
+    def _njit(f: Any) -> Any:
+        return f
+
+
+@dataclass(frozen=True, eq=False)
+class HahnGrant:
+    """The reformulated objective of :func:`hahn_grant`.
+
+    For every feasible ``x`` (pairs ``sel``, one a row, using the compressed columns ``used``)
+
+        F(x) = const + sum lin[sel] + sum_{p != p' in sel} c[p, p']
+               + sum_{p in sel} col_slack[p, ~used].sum() + lead_slack[~used].sum()
+
+    exactly: the inner and leader assignments' column duals are <= 0 and were moved into the
+    constant for every column, so what they over-moved on the columns a solution leaves unused
+    comes back as the (nonnegative) slacks. Without them the form is a lower bound of F.
+
+    Attributes
+    ----------
+    const : float
+    lin : (P,) float64
+        Zeros (every linear cost is spread into the quadratic ones).
+    c : (P, P) float64
+        >= 0, +inf between pairs that clash on a column, 0 within a row; not symmetric.
+    col_slack : (P, nc) float64
+        >= 0; 0 on the pair's own column.
+    lead_slack : (nc,) float64
+        >= 0.
+    col_index : (P,) int64
+        Each pair's compressed column (0..nc-1).
+    """
+
+    const: float
+    lin: NDArray[np.float64]
+    c: NDArray[np.float64]
+    col_slack: NDArray[np.float64]
+    lead_slack: NDArray[np.float64]
+    col_index: NDArray[np.int64]
+
+
+@_njit
+def _lap(cost: NDArray[np.float64], u: NDArray[np.float64], v: NDArray[np.float64],
+         col4row: NDArray[np.int64]) -> float:
+    """Minimum assignment of every row of ``cost`` (nr <= nc, +inf = forbidden) to distinct
+    columns. Fills the duals ``u`` (nr), ``v`` (nc, <= 0, 0 on unassigned columns) with
+    ``u[i] + v[j] <= cost[i, j]`` and equality on the assignment ``col4row``; returns the value
+    (``u.sum() + v.sum()``), +inf when no assignment exists."""
+    nr, nc = cost.shape
+    u[:] = 0.0
+    v[:] = 0.0
+    col4row[:] = -1
+    row4col = np.full(nc, -1, np.int64)
+    path = np.full(nc, -1, np.int64)
+    spc = np.empty(nc)
+    remaining = np.empty(nc, np.int64)
+    sr = np.zeros(nr, np.bool_)
+    sc = np.zeros(nc, np.bool_)
+    for cur in range(nr):
+        i = cur
+        min_val = 0.0
+        n_rem = nc
+        for it in range(nc):
+            remaining[it] = nc - it - 1
+        sr[:] = False
+        sc[:] = False
+        spc[:] = np.inf
+        sink = -1
+        while sink == -1:
+            index = -1
+            lowest = np.inf
+            sr[i] = True
+            for it in range(n_rem):
+                j = remaining[it]
+                r = min_val + cost[i, j] - u[i] - v[j]
+                if r < spc[j]:
+                    path[j] = i
+                    spc[j] = r
+                if spc[j] < lowest or (spc[j] == lowest and row4col[j] == -1):
+                    lowest = spc[j]
+                    index = it
+            min_val = lowest
+            if min_val == np.inf:
+                return np.inf
+            j = remaining[index]
+            if row4col[j] == -1:
+                sink = j
+            else:
+                i = row4col[j]
+            sc[j] = True
+            n_rem -= 1
+            remaining[index] = remaining[n_rem]
+        u[cur] += min_val
+        for r_ in range(nr):
+            if sr[r_] and r_ != cur:
+                u[r_] += min_val - spc[col4row[r_]]
+        for c_ in range(nc):
+            if sc[c_]:
+                v[c_] -= min_val - spc[c_]
+        j = sink
+        while True:
+            i = path[j]
+            row4col[j] = i
+            nxt = col4row[i]
+            col4row[i] = j
+            j = nxt
+            if i == cur:
+                break
+    return u.sum() + v.sum()
+
+
+def lap_duals(cost: NDArray[np.float64]) -> tuple[float, NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """Linear assignment with its duals.
+
+    Parameters
+    ----------
+    cost : (nr, nc) float64, nr <= nc, +inf where forbidden
+
+    Returns
+    -------
+    value : float
+        +inf when no assignment of every row exists.
+    col4row : (nr,) int64
+    u : (nr,) float64
+    v : (nc,) float64
+        ``u[i] + v[j] <= cost[i, j]``, ``v <= 0``, ``value = u.sum() + v.sum()``.
+    """
+    c = np.ascontiguousarray(cost, dtype=np.float64)
+    nr, nc = c.shape
+    u, v, col = np.zeros(nr), np.zeros(nc), np.full(nr, -1, np.int64)
+    value = _lap(c, u, v, col)
+    return float(value), col, u, v
+
+
+@_njit
+def _hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[np.int64],
+                cols: NDArray[np.int64], n: int, nc: int, iterations: int, tol: float, vacc: NDArray[np.float64],
+                lvacc: NDArray[np.float64]) -> float:
+    """In place: ``c`` (P, P) and ``lin`` (P,) become the reformulated costs, ``vacc`` (P, nc)
+    and ``lvacc`` (nc,) (zeros on entry) the accumulated column slacks; returns the constant.
+    ``cols`` are compressed to 0..nc-1; +inf in ``c`` marks clashing pairs."""
+    p_count = rows.size
+    const = 0.0
+    inner = np.empty((n - 1, nc))
+    u = np.empty(n - 1)
+    v = np.empty(nc)
+    col4row = np.empty(n - 1, np.int64)
+    lead = np.empty((n, nc))
+    lu = np.empty(n)
+    lv = np.empty(nc)
+    lcol = np.empty(n, np.int64)
+    h = np.empty(p_count)
+    for _ in range(iterations):
+        # inner assignments: each pair's cheapest compatible completion, with duals
+        for p in range(p_count):
+            rp = rows[p]
+            inner[:, :] = np.inf
+            for q in range(p_count):
+                rq = rows[q]
+                if rq == rp:
+                    continue
+                inner[rq - (rq > rp), cols[q]] = c[p, q]
+            inner[:, cols[p]] = np.inf
+            val = _lap(inner, u, v, col4row)
+            if val == np.inf:  # no completion: the pair is in no feasible solution
+                h[p] = np.inf
+                continue
+            h[p] = lin[p] + val
+            vacc[p, :] -= v
+            for q in range(p_count):
+                rq = rows[q]
+                if rq == rp or c[p, q] == np.inf:
+                    continue
+                c[p, q] = max(c[p, q] - u[rq - (rq > rp)] - v[cols[q]], 0.0)
+        # leader assignment over the pairs' costs
+        lead[:, :] = np.inf
+        for p in range(p_count):
+            lead[rows[p], cols[p]] = h[p]
+        val = _lap(lead, lu, lv, lcol)
+        if val == np.inf:
+            return np.inf
+        gain = val
+        const += val
+        lvacc -= lv
+        for p in range(p_count):
+            lin[p] = 0.0
+            if h[p] == np.inf:
+                h[p] = 0.0  # never chosen (no completion): its costs do not matter
+                continue
+            h[p] = max(h[p] - lu[rows[p]] - lv[cols[p]], 0.0)
+        # symmetrise the residual quadratic costs and spread the residual linear ones
+        for p in range(p_count):
+            for q in range(p + 1, p_count):
+                if c[p, q] == np.inf or rows[p] == rows[q]:
+                    continue
+                s = 0.5 * (c[p, q] + c[q, p])
+                c[p, q] = s
+                c[q, p] = s
+        for p in range(p_count):
+            share = h[p] / (n - 1)
+            for q in range(p_count):
+                if rows[q] != rows[p] and c[p, q] != np.inf:
+                    c[p, q] += share
+        if gain <= tol * max(1.0, abs(const)):
+            break
+    return const
+
+
+def hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[np.int64],
+               cols: NDArray[np.int64], iterations: int, tol: float = 1e-9
+               ) -> HahnGrant:
+    """The Hahn-Grant dual ascent on a pair-space objective.
+
+    Parameters
+    ----------
+    c : (P, P) float64
+        Quadratic costs, +inf between pairs that clash on a column, 0 within a row.
+    lin : (P,) float64
+    rows, cols : (P,) int64
+        Row and column of each pair (rows sorted; at least two rows).
+    iterations : int
+        Most iterations; the ascent stops earlier when one gains less than ``tol`` relative.
+
+    Returns
+    -------
+    HahnGrant
+    """
+    c2 = np.array(c, dtype=np.float64, order="C")
+    lin2 = np.array(lin, dtype=np.float64)
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    _, comp = np.unique(np.asarray(cols), return_inverse=True)
+    comp = np.ascontiguousarray(comp.reshape(-1), dtype=np.int64)
+    n = int(rows.max()) + 1 if rows.size else 0
+    nc = int(comp.max()) + 1 if comp.size else 0
+    vacc, lvacc = np.zeros((rows.size, nc)), np.zeros(nc)
+    const = _hahn_grant(c2, lin2, rows, comp, n, nc, int(iterations), float(tol), vacc, lvacc)
+    if not math.isfinite(const):
+        const = math.inf
+    return HahnGrant(const=float(const), lin=lin2, c=c2, col_slack=vacc, lead_slack=lvacc, col_index=comp)
