@@ -604,11 +604,12 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         if time.perf_counter() > deadline:
             stopped = "time"
             return
-        extra, taken = None, 0.0
-        if slack is not None and free.size:
-            extra, taken = _slack_bounds(slack, wsum, col_fixed, free, n - depth)
-        bound, chosen, h, seg, free = _node_bound(wb, base, space, free, n - depth, node_ascent, extra)
-        bound += g + const + taken
+        if slack is not None:
+            bound, chosen, h, seg = qap_compiled.node_bound(wb, base, free, space.rows, slack, n - depth, wsum,
+                                                            col_fixed)
+        else:
+            bound, chosen, h, seg, free = _node_bound(wb, base, space, free, n - depth, node_ascent)
+        bound += g + const
         if nodes == 1:
             root_bound = bound
         if chosen is None or not np.isfinite(bound):

@@ -146,6 +146,91 @@ def _lap(cost: NDArray[np.float64], u: NDArray[np.float64], v: NDArray[np.float6
     return u.sum() + v.sum()
 
 
+@_njit
+def _lap_sparse(start: NDArray[np.int64], ecol: NDArray[np.int64], ecost: NDArray[np.float64], nc: int,
+                u: NDArray[np.float64], v: NDArray[np.float64], col4row: NDArray[np.int64]) -> float:
+    """:func:`_lap` on a sparse matrix: row ``i``'s entries are ``ecol[start[i]:start[i + 1]]``
+    with costs ``ecost`` (every other entry +inf). Same duals and value; the Dijkstra scans only
+    the entries and the columns reached."""
+    nr = start.size - 1
+    u[:nr] = 0.0
+    v[:nc] = 0.0
+    col4row[:nr] = -1
+    row4col = np.full(nc, -1, np.int64)
+    path = np.full(nc, -1, np.int64)
+    spc = np.full(nc, np.inf)
+    sc = np.zeros(nc, np.bool_)
+    touched = np.empty(nc, np.int64)
+    scanned = np.empty(nc, np.int64)
+    visited = np.empty(nr, np.int64)
+    for cur in range(nr):
+        i = cur
+        min_val = 0.0
+        n_t = 0
+        n_s = 0
+        n_v = 0
+        sink = -1
+        while sink == -1:
+            visited[n_v] = i
+            n_v += 1
+            for e in range(start[i], start[i + 1]):
+                j = ecol[e]
+                if sc[j]:
+                    continue
+                r = min_val + ecost[e] - u[i] - v[j]
+                if r < spc[j]:
+                    if spc[j] == np.inf:
+                        touched[n_t] = j
+                        n_t += 1
+                    path[j] = i
+                    spc[j] = r
+            lowest = np.inf
+            best = -1
+            for t in range(n_t):
+                j = touched[t]
+                if sc[j]:
+                    continue
+                if spc[j] < lowest or (spc[j] == lowest and row4col[j] == -1 and best >= 0 and row4col[best] != -1):
+                    lowest = spc[j]
+                    best = j
+            if best < 0:
+                return np.inf
+            min_val = lowest
+            sc[best] = True
+            scanned[n_s] = best
+            n_s += 1
+            if row4col[best] == -1:
+                sink = best
+            else:
+                i = row4col[best]
+        u[cur] += min_val
+        for t in range(1, n_v):
+            r_ = visited[t]
+            u[r_] += min_val - spc[col4row[r_]]
+        for t in range(n_s):
+            j = scanned[t]
+            v[j] -= min_val - spc[j]
+        j = sink
+        while True:
+            i = path[j]
+            row4col[j] = i
+            nxt = col4row[i]
+            col4row[i] = j
+            j = nxt
+            if i == cur:
+                break
+        for t in range(n_t):
+            j = touched[t]
+            spc[j] = np.inf
+            sc[j] = False
+    total = 0.0
+    for i in range(nr):
+        total += u[i]
+    for j in range(nc):
+        total += v[j]
+    return total
+
+
 def lap_duals(cost: NDArray[np.float64]) -> tuple[float, NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
     """Linear assignment with its duals.
 
@@ -178,42 +263,69 @@ def _hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[
     ``cols`` are compressed to 0..nc-1; +inf in ``c`` marks clashing pairs."""
     p_count = rows.size
     const = 0.0
-    inner = np.empty((n - 1, nc))
-    u = np.empty(n - 1)
+    u = np.empty(n)
     v = np.empty(nc)
-    col4row = np.empty(n - 1, np.int64)
-    lead = np.empty((n, nc))
+    col4row = np.empty(n, np.int64)
     lu = np.empty(n)
     lv = np.empty(nc)
     lcol = np.empty(n, np.int64)
     h = np.empty(p_count)
+    istart = np.empty(n, np.int64)
+    iq = np.empty(p_count, np.int64)
+    icol = np.empty(p_count, np.int64)
+    icost = np.empty(p_count)
+    lstart = np.empty(n + 1, np.int64)
     for _ in range(iterations):
         # inner assignments: each pair's cheapest compatible completion, with duals
         for p in range(p_count):
             rp = rows[p]
-            inner[:, :] = np.inf
+            e = 0
+            r_in = 0
+            last = -1
             for q in range(p_count):
                 rq = rows[q]
                 if rq == rp:
                     continue
-                inner[rq - (rq > rp), cols[q]] = c[p, q]
-            inner[:, cols[p]] = np.inf
-            val = _lap(inner, u, v, col4row)
+                if rq != last:
+                    istart[r_in] = e
+                    r_in += 1
+                    last = rq
+                if c[p, q] == np.inf or cols[q] == cols[p]:
+                    continue
+                iq[e] = q
+                icol[e] = cols[q]
+                icost[e] = c[p, q]
+                e += 1
+            istart[r_in] = e
+            val = _lap_sparse(istart[:n], icol[:e], icost[:e], nc, u, v, col4row)
             if val == np.inf:  # no completion: the pair is in no feasible solution
                 h[p] = np.inf
                 continue
             h[p] = lin[p] + val
-            vacc[p, :] -= v
-            for q in range(p_count):
-                rq = rows[q]
-                if rq == rp or c[p, q] == np.inf:
-                    continue
-                c[p, q] = max(c[p, q] - u[rq - (rq > rp)] - v[cols[q]], 0.0)
+            for j in range(nc):
+                vacc[p, j] -= v[j]
+            r_in = 0
+            for t in range(e):
+                while istart[r_in + 1] <= t:
+                    r_in += 1
+                q = iq[t]
+                c[p, q] = max(c[p, q] - u[r_in] - v[icol[t]], 0.0)
         # leader assignment over the pairs' costs
-        lead[:, :] = np.inf
+        e = 0
+        last = -1
+        r_in = 0
         for p in range(p_count):
-            lead[rows[p], cols[p]] = h[p]
-        val = _lap(lead, lu, lv, lcol)
+            if rows[p] != last:
+                lstart[r_in] = e
+                r_in += 1
+                last = rows[p]
+            if h[p] < np.inf:
+                iq[e] = p
+                icol[e] = cols[p]
+                icost[e] = h[p]
+                e += 1
+        lstart[r_in] = e
+        val = _lap_sparse(lstart[:n + 1], icol[:e], icost[:e], nc, lu, lv, lcol)
         if val == np.inf:
             return np.inf
         gain = val
@@ -274,3 +386,139 @@ def hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[n
     if not math.isfinite(const):
         const = math.inf
     return HahnGrant(const=float(const), lin=lin2, c=c2, col_slack=vacc, lead_slack=lvacc, col_index=comp)
+
+
+@_njit
+def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[np.int64],
+                rows: NDArray[np.int64], comp: NDArray[np.int64], nc: int, n_free_rows: int,
+                col_slack: NDArray[np.float64], wsum: NDArray[np.float64], col_fixed: NDArray[np.bool_],
+                h: NDArray[np.float64], chosen: NDArray[np.int64], seg: NDArray[np.int64]) -> tuple[float, int]:
+    """One node of :func:`hiercorr.qap.branch_and_bound` in the Hahn-Grant form: fills the free
+    pairs' bound costs ``h`` (Gilmore-Lawler plus their column slacks), the start of each free
+    row's run ``seg`` and the bound's pairs ``chosen`` (one per free row); returns (the bound
+    without the fixed part, the number of free rows), +inf when no completion exists."""
+    f = free.size
+    nseg = 0
+    for t in range(f):
+        if t == 0 or rows[free[t]] != rows[free[t - 1]]:
+            seg[nseg] = t
+            nseg += 1
+    seg[nseg] = f
+    if nseg < n_free_rows or f == 0:
+        return np.inf, nseg
+    in_free = np.zeros(nc, np.bool_)
+    for t in range(f):
+        in_free[comp[free[t]]] = True
+    k_free = 0
+    taken = 0.0
+    for j in range(nc):
+        if in_free[j]:
+            k_free += 1
+        elif not col_fixed[j]:
+            taken += wsum[j]
+    rest = k_free - nseg
+    vals = np.empty(k_free)
+    if rest > 0:
+        k = 0
+        for j in range(nc):
+            if in_free[j]:
+                vals[k] = wsum[j]
+                k += 1
+        vals.sort()
+        for t in range(rest):
+            taken += vals[t]
+    for a in range(f):
+        p = free[a]
+        tot = base[p]
+        for s in range(nseg):
+            lo, hi = seg[s], seg[s + 1]
+            if rows[free[lo]] == rows[p]:
+                continue
+            m = np.inf
+            for b in range(lo, hi):
+                x = wb[p, free[b]]
+                if x < m:
+                    m = x
+            tot += m
+        if tot < np.inf:
+            k = 0
+            for j in range(nc):
+                if in_free[j]:
+                    vals[k] = col_slack[p, j]
+                    k += 1
+                elif not col_fixed[j]:
+                    tot += col_slack[p, j]
+            if rest > 0:
+                vals.sort()
+                for t in range(rest):
+                    tot += vals[t]
+        h[a] = tot
+    ecol = np.empty(f, np.int64)
+    ecost = np.empty(f)
+    eidx = np.empty(f, np.int64)
+    start = np.empty(nseg + 1, np.int64)
+    e = 0
+    for s in range(nseg):
+        start[s] = e
+        for a in range(seg[s], seg[s + 1]):
+            if h[a] < np.inf:
+                ecol[e] = comp[free[a]]
+                ecost[e] = h[a]
+                eidx[e] = a
+                e += 1
+    start[nseg] = e
+    u = np.empty(nseg)
+    v = np.empty(nc)
+    c4r = np.empty(nseg, np.int64)
+    val = _lap_sparse(start, ecol[:e], ecost[:e], nc, u, v, c4r)
+    if val == np.inf:
+        return np.inf, nseg
+    for s in range(nseg):
+        for t in range(start[s], start[s + 1]):
+            if ecol[t] == c4r[s]:
+                chosen[s] = free[eidx[t]]
+                break
+    return val + taken, nseg
+
+
+def node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[np.int64],
+               rows: NDArray[np.int64], hg: HahnGrant, n_free_rows: int, wsum: NDArray[np.float64],
+               col_fixed: NDArray[np.bool_]) -> tuple[float, NDArray[np.int64] | None, NDArray[np.float64], NDArray[np.int64]]:
+    """A branch-and-bound node's bound in the Hahn-Grant form (compiled).
+
+    Parameters
+    ----------
+    wb : (P, P) float64
+        ``hg.c``.
+    base : (P,) float64
+        Each pair's linear cost plus its weights with the fixed pairs.
+    free : (F,) int64
+        The free pairs, sorted by row.
+    rows : (P,) int64
+    hg : HahnGrant
+    n_free_rows : int
+    wsum : (nc,) float64
+        The leader's column slack plus the fixed pairs'.
+    col_fixed : (nc,) bool
+        Columns of the fixed pairs.
+
+    Returns
+    -------
+    bound : float
+        Without the fixed pairs' own cost and the constant; +inf when no completion exists.
+    chosen : (R,) int64 or None
+        The bound's assignment (one pair per free row).
+    h : (F,) float64
+        The free pairs' bound costs.
+    seg : (R,) int64
+        Start of each free row's run in ``free``.
+    """
+    f = free.size
+    h = np.empty(f)
+    chosen = np.empty(max(n_free_rows, 1), np.int64)
+    seg = np.empty(f + 1, np.int64)
+    val, nseg = _node_bound(wb, base, free, rows, hg.col_index, hg.lead_slack.size, n_free_rows,
+                            hg.col_slack, wsum, col_fixed, h, chosen, seg)
+    if not math.isfinite(val):
+        return math.inf, None, h, seg[:nseg]
+    return float(val), chosen[:nseg], h, seg[:nseg]
