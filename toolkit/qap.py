@@ -61,7 +61,7 @@ ASCENT_ITERATIONS = 10
 NODE_ASCENT = 0
 """Default iterations of the same ascent on each node's subproblem."""
 
-HAHN_GRANT_ITERATIONS = 100
+HAHN_GRANT_ITERATIONS = 10
 """Most iterations of the Hahn-Grant ascent (``bound="hahn_grant"``); it stops earlier when an
 iteration gains less than a relative 1e-9."""
 
@@ -627,11 +627,12 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
                 return
         if seg.size == 1:
             if slack is not None:  # the bound is not the leaves' value: evaluate each
+                leaf = cand.copy()
                 for p in free:
-                    cand[space.rows[p]] = p
-                    value = space.value(cand)
+                    leaf[space.rows[p]] = p
+                    value = space.value(leaf)
                     if value < best_val - 1e-9 * max(1.0, abs(best_val)):
-                        best_sel, best_val = cand.copy(), value
+                        best_sel, best_val = leaf.copy(), value
             return  # one free row: the bound's assignment is the best leaf
         counts = np.diff(seg, append=free.size)
         # fail first: the free row whose second-cheapest pair is dearest (chosen against the

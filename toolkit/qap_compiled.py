@@ -394,7 +394,8 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
                 col_slack: NDArray[np.float64], wsum: NDArray[np.float64], col_fixed: NDArray[np.bool_],
                 h: NDArray[np.float64], chosen: NDArray[np.int64], seg: NDArray[np.int64]) -> tuple[float, int]:
     """One node of :func:`hiercorr.qap.branch_and_bound` in the Hahn-Grant form: fills the free
-    pairs' bound costs ``h`` (Gilmore-Lawler plus their column slacks), the start of each free
+    pairs' bound costs ``h`` (Gilmore-Lawler plus their column slacks; the assignment over them
+    also takes the fixed pairs' slack, ``wsum``, of every column it leaves unused), the start of each free
     row's run ``seg`` and the bound's pairs ``chosen`` (one per free row); returns (the bound
     without the fixed part, the number of free rows), +inf when no completion exists."""
     f = free.size
@@ -414,19 +415,10 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
     for j in range(nc):
         if in_free[j]:
             k_free += 1
-        elif not col_fixed[j]:
-            taken += wsum[j]
+        if not col_fixed[j]:
+            taken += wsum[j]  # every column not fixed, less (in the LAP) the ones the completion uses
     rest = k_free - nseg
     vals = np.empty(k_free)
-    if rest > 0:
-        k = 0
-        for j in range(nc):
-            if in_free[j]:
-                vals[k] = wsum[j]
-                k += 1
-        vals.sort()
-        for t in range(rest):
-            taken += vals[t]
     for a in range(f):
         p = free[a]
         tot = base[p]
@@ -463,7 +455,7 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
         for a in range(seg[s], seg[s + 1]):
             if h[a] < np.inf:
                 ecol[e] = comp[free[a]]
-                ecost[e] = h[a]
+                ecost[e] = h[a] - wsum[comp[free[a]]]
                 eidx[e] = a
                 e += 1
     start[nseg] = e
