@@ -66,6 +66,8 @@ class HahnGrant:
         >= 0.
     col_index : (P,) int64
         Each pair's compressed column (0..nc-1).
+    slack_order : (P, nc) int64
+        Each pair's columns by increasing ``col_slack`` (stable).
     """
 
     const: float
@@ -74,6 +76,7 @@ class HahnGrant:
     col_slack: NDArray[np.float64]
     lead_slack: NDArray[np.float64]
     col_index: NDArray[np.int64]
+    slack_order: NDArray[np.int64]
 
 
 @_njit
@@ -385,14 +388,16 @@ def hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[n
     const = _hahn_grant(c2, lin2, rows, comp, n, nc, int(iterations), float(tol), vacc, lvacc)
     if not math.isfinite(const):
         const = math.inf
-    return HahnGrant(const=float(const), lin=lin2, c=c2, col_slack=vacc, lead_slack=lvacc, col_index=comp)
+    return HahnGrant(const=float(const), lin=lin2, c=c2, col_slack=vacc, lead_slack=lvacc, col_index=comp,
+                     slack_order=np.argsort(vacc, axis=1, kind="stable"))
 
 
 @_njit
 def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[np.int64],
                 rows: NDArray[np.int64], comp: NDArray[np.int64], nc: int, n_free_rows: int,
-                col_slack: NDArray[np.float64], wsum: NDArray[np.float64], col_fixed: NDArray[np.bool_],
-                h: NDArray[np.float64], chosen: NDArray[np.int64], seg: NDArray[np.int64]) -> tuple[float, int]:
+                col_slack: NDArray[np.float64], slack_order: NDArray[np.int64], wsum: NDArray[np.float64],
+                col_fixed: NDArray[np.bool_], h: NDArray[np.float64], chosen: NDArray[np.int64],
+                seg: NDArray[np.int64]) -> tuple[float, int]:
     """One node of :func:`hiercorr.qap.branch_and_bound` in the Hahn-Grant form: fills the free
     pairs' bound costs ``h`` (Gilmore-Lawler plus their column slacks; the assignment over them
     also takes the fixed pairs' slack, ``wsum``, of every column it leaves unused), the start of each free
@@ -418,7 +423,6 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
         if not col_fixed[j]:
             taken += wsum[j]  # every column not fixed, less (in the LAP) the ones the completion uses
     rest = k_free - nseg
-    vals = np.empty(k_free)
     for a in range(f):
         p = free[a]
         tot = base[p]
@@ -434,16 +438,14 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
             tot += m
         if tot < np.inf:
             k = 0
-            for j in range(nc):
+            for t in range(nc):  # the pair's columns by increasing slack
+                j = slack_order[p, t]
                 if in_free[j]:
-                    vals[k] = col_slack[p, j]
-                    k += 1
+                    if k < rest:
+                        tot += col_slack[p, j]
+                        k += 1
                 elif not col_fixed[j]:
                     tot += col_slack[p, j]
-            if rest > 0:
-                vals.sort()
-                for t in range(rest):
-                    tot += vals[t]
         h[a] = tot
     ecol = np.empty(f, np.int64)
     ecost = np.empty(f)
@@ -510,7 +512,7 @@ def node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray
     chosen = np.empty(max(n_free_rows, 1), np.int64)
     seg = np.empty(f + 1, np.int64)
     val, nseg = _node_bound(wb, base, free, rows, hg.col_index, hg.lead_slack.size, n_free_rows,
-                            hg.col_slack, wsum, col_fixed, h, chosen, seg)
+                            hg.col_slack, hg.slack_order, wsum, col_fixed, h, chosen, seg)
     if not math.isfinite(val):
         return math.inf, None, h, seg[:nseg]
     return float(val), chosen[:nseg], h, seg[:nseg]
