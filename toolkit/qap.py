@@ -577,16 +577,11 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         return BranchAndBoundResult(sel=idx[res.sel], value=res.value, proven=res.proven, nodes=res.nodes,
                                     root_bound=res.root_bound, stopped_by=res.stopped_by)
     n = space.n
-    slack = None
+    if bound not in ("gl", "hahn_grant"):
+        raise SolverError(f"bound must be 'gl' or 'hahn_grant', got {bound!r}")
     if bound == "hahn_grant" and qap_compiled.AVAILABLE and n > 1:
-        slack = qap_compiled.hahn_grant(_blocked(space), space.lin, space.rows, space.cols, HAHN_GRANT_ITERATIONS)
-        const, lin2, wb = slack.const, slack.lin, slack.c
-    else:
-        if bound not in ("gl", "hahn_grant"):
-            raise SolverError(f"bound must be 'gl' or 'hahn_grant', got {bound!r}")
-        const, lin2, wb = reformulate(space, ascent)
-    n_cols = 0 if slack is None else int(slack.lead_slack.size)
-    col_fixed = np.zeros(n_cols, dtype=bool)
+        return _compiled_search(space, incumbent, node_limit, deadline)
+    const, lin2, wb = reformulate(space, ascent)
     best_sel = None if incumbent is None else np.array(incumbent, dtype=np.int64)
     best_val = math.inf if best_sel is None else space.value(best_sel)
     nodes = 0
@@ -594,8 +589,7 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
     root_bound = math.inf
     fixed = np.full(n, -1, dtype=np.int64)
 
-    def visit(base: NDArray[np.float64], free: NDArray[np.int64], g: float, depth: int,
-              wsum: NDArray[np.float64]) -> None:
+    def visit(base: NDArray[np.float64], free: NDArray[np.int64], g: float, depth: int) -> None:
         nonlocal best_sel, best_val, nodes, stopped, root_bound
         nodes += 1
         if node_limit and nodes > node_limit:
@@ -604,11 +598,7 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         if time.perf_counter() > deadline:
             stopped = "time"
             return
-        if slack is not None:
-            bound, chosen, h, seg = qap_compiled.node_bound(wb, base, free, space.rows, slack, n - depth, wsum,
-                                                            col_fixed)
-        else:
-            bound, chosen, h, seg, free = _node_bound(wb, base, space, free, n - depth, node_ascent)
+        bound, chosen, h, seg, free = _node_bound(wb, base, space, free, n - depth, node_ascent)
         bound += g + const
         if nodes == 1:
             root_bound = bound
@@ -626,13 +616,6 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
             if bound >= value - tol:
                 return
         if seg.size == 1:
-            if slack is not None:  # the bound is not the leaves' value: evaluate each
-                leaf = cand.copy()
-                for p in free:
-                    leaf[space.rows[p]] = p
-                    value = space.value(leaf)
-                    if value < best_val - 1e-9 * max(1.0, abs(best_val)):
-                        best_sel, best_val = leaf.copy(), value
             return  # one free row: the bound's assignment is the best leaf
         counts = np.diff(seg, append=free.size)
         # fail first: the free row whose second-cheapest pair is dearest (chosen against the
@@ -651,18 +634,12 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
             keep = np.isfinite(wb[p, free])
             keep[lo:hi] = False
             fixed[space.rows[p]] = p
-            if slack is not None:
-                col_fixed[slack.col_index[p]] = True
-                visit(base + wb[p] + wb[:, p], free[keep], g + float(base[p]), depth + 1, wsum + slack.col_slack[p])
-                col_fixed[slack.col_index[p]] = False
-            else:
-                visit(base + wb[p] + wb[:, p], free[keep], g + float(base[p]), depth + 1, wsum)
+            visit(base + wb[p] + wb[:, p], free[keep], g + float(base[p]), depth + 1)
             fixed[space.rows[p]] = -1
             if best_val < math.inf and bound >= best_val - 1e-9 * max(1.0, abs(best_val)):
                 return
 
-    visit(lin2, np.arange(space.size, dtype=np.int64), 0.0, 0,
-          np.zeros(0) if slack is None else slack.lead_slack.copy())
+    visit(lin2, np.arange(space.size, dtype=np.int64), 0.0, 0)
     if best_sel is None:
         if stopped:
             raise SolverError(f"no feasible assignment found before the search stopped ({stopped})")
@@ -671,28 +648,19 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
                                 root_bound=float(root_bound), stopped_by=stopped)
 
 
-def _slack_bounds(slack: qap_compiled.HahnGrant, wsum: NDArray[np.float64], col_fixed: NDArray[np.bool_],
-                  free: NDArray[np.int64], n_free_rows: int) -> tuple[NDArray[np.float64], float]:
-    """What a node of the Hahn-Grant form takes back of the column slacks: (per free pair, for
-    the fixed pairs and the leader together).
-
-    ``wsum`` (nc,) is the leader's slack plus the fixed pairs'. A column that neither a fixed
-    nor a free pair uses stays unused; of the K columns of the free pairs exactly
-    ``n_free_rows`` get used, so at least the K - n_free_rows cheapest of their slacks stay.
-    """
-    in_free = np.zeros(col_fixed.size, dtype=bool)
-    in_free[slack.col_index[free]] = True
-    sure = ~(in_free | col_fixed)
-    k_free = int(in_free.sum())
-    rest = k_free - n_free_rows
-    q = slack.col_slack[free]
-    extra = q[:, sure].sum(axis=1)
-    taken = float(wsum[sure].sum())
-    if rest > 0:
-        qf = q[:, in_free]
-        extra += np.partition(qf, rest - 1, axis=1)[:, :rest].sum(axis=1)
-        taken += float(np.partition(wsum[in_free], rest - 1)[:rest].sum())
-    return extra, taken
+def _compiled_search(space: PairSpace, incumbent: NDArray[np.int64] | None, node_limit: int,
+                     deadline: float) -> BranchAndBoundResult:
+    """:func:`branch_and_bound` with ``bound="hahn_grant"``, in :mod:`hiercorr.qap_compiled`."""
+    hg = qap_compiled.hahn_grant(_blocked(space), space.lin, space.rows, space.cols, HAHN_GRANT_ITERATIONS)
+    start = None if incumbent is None else np.asarray(incumbent, dtype=np.int64)
+    sel, value, nodes, root_bound, stopped = qap_compiled.search(hg, space.w, space.lin, space.rows, start,
+                                                                 node_limit, deadline)
+    if sel is None:
+        if stopped:
+            raise SolverError(f"no feasible assignment found before the search stopped ({stopped})")
+        raise SolverError(f"the IQP is infeasible: no assignment of all {space.n} rows to distinct allowed columns")
+    return BranchAndBoundResult(sel=sel, value=value, proven=not stopped, nodes=nodes, root_bound=root_bound,
+                                stopped_by=stopped)
 
 
 def pair_lower_bounds(space: PairSpace, ascent: int = ASCENT_ITERATIONS) -> NDArray[np.float64]:

@@ -516,3 +516,225 @@ def node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray
     if not math.isfinite(val):
         return math.inf, None, h, seg[:nseg]
     return float(val), chosen[:nseg], h, seg[:nseg]
+
+
+@_njit
+def _value(sel: NDArray[np.int64], k: int, lin: NDArray[np.float64], w: NDArray[np.float64]) -> float:
+    """F of the first ``k`` pairs of ``sel`` (ordered pairs, as :meth:`PairSpace.value`)."""
+    tot = 0.0
+    for a in range(k):
+        p = sel[a]
+        tot += lin[p]
+        for b in range(k):
+            tot += w[p, sel[b]]
+    return tot
+
+
+@_njit
+def _search(wb: NDArray[np.float64], w: NDArray[np.float64], lin: NDArray[np.float64],
+            rows: NDArray[np.int64], comp: NDArray[np.int64], n: int, nc: int, const: float,
+            col_slack: NDArray[np.float64], slack_order: NDArray[np.int64],
+            freebuf: NDArray[np.int64], nfree: NDArray[np.int64], basebuf: NDArray[np.float64],
+            g: NDArray[np.float64], wsum: NDArray[np.float64], col_fixed: NDArray[np.bool_],
+            fix: NDArray[np.int64], childbuf: NDArray[np.int64], nchild: NDArray[np.int64],
+            cidx: NDArray[np.int64], bnd: NDArray[np.float64], lohi: NDArray[np.int64],
+            best: NDArray[np.int64], scal: NDArray[np.float64], ints: NDArray[np.int64],
+            stop_at: int, node_limit: int) -> int:
+    """The depth-first search of :func:`hiercorr.qap.branch_and_bound` on the Hahn-Grant form,
+    resumable: the whole state is in the arrays (``ints`` = [depth, pending, nodes],
+    ``scal`` = [best value, root bound]). Returns 0 when the search is complete, 1 when
+    ``stop_at`` nodes were reached (call again to go on), 2 at ``node_limit``."""
+    p_count = rows.size
+    h = np.empty(p_count)
+    chosen = np.empty(n, np.int64)
+    seg = np.empty(p_count + 1, np.int64)
+    cand = np.empty(n, np.int64)
+    d = ints[0]
+    pending = ints[1]
+    nodes = ints[2]
+    while True:
+        if pending:
+            if nodes >= stop_at:
+                ints[0], ints[1], ints[2] = d, pending, nodes
+                return 1
+            nodes += 1
+            if node_limit > 0 and nodes > node_limit:
+                ints[0], ints[1], ints[2] = d, pending, nodes
+                return 2
+            pending = 0
+            nf = nfree[d]
+            free = freebuf[d, :nf]
+            val, nseg = _node_bound(wb, basebuf[d], free, rows, comp, nc, n - d, col_slack, slack_order,
+                                    wsum[d], col_fixed, h, chosen, seg)
+            bound = val + g[d] + const
+            if nodes == 1:
+                scal[1] = bound
+            prune = not (bound < np.inf)
+            best_val = scal[0]
+            tol = 1e-9 * max(1.0, abs(best_val)) if best_val < np.inf else 0.0
+            if not prune and bound >= best_val - tol:
+                prune = True
+            if not prune:
+                for a in range(d):
+                    cand[a] = fix[a]
+                for s in range(nseg):
+                    cand[d + s] = chosen[s]
+                value = _value(cand, n, lin, w)
+                if value < best_val - tol:
+                    best_val = value
+                    scal[0] = value
+                    for a in range(n):
+                        best[rows[cand[a]]] = cand[a]
+                    tol = 1e-9 * max(1.0, abs(best_val))
+                    if bound >= value - tol:
+                        prune = True
+            if not prune and nseg == 1:  # one free row: evaluate each of its pairs
+                for t in range(nf):
+                    cand[d] = free[t]
+                    value = _value(cand, n, lin, w)
+                    if value < scal[0] - 1e-9 * max(1.0, abs(scal[0])):
+                        scal[0] = value
+                        for a in range(n):
+                            best[rows[cand[a]]] = cand[a]
+                prune = True
+            if not prune:
+                # fail first: the free row whose second-cheapest pair is dearest
+                kbest = -1
+                sbest = -np.inf
+                for s in range(nseg):
+                    lo, hi = seg[s], seg[s + 1]
+                    first = np.inf
+                    for t in range(lo, hi):
+                        if h[t] < first:
+                            first = h[t]
+                    second = np.inf
+                    for t in range(lo, hi):
+                        if h[t] != first and h[t] < second:
+                            second = h[t]
+                    if hi - lo == 1:
+                        second = np.inf
+                    elif not second < np.inf:
+                        second = first
+                    if kbest < 0 or second > sbest:
+                        kbest = s
+                        sbest = second
+                lo, hi = seg[kbest], seg[kbest + 1]
+                order = np.argsort(h[lo:hi], kind="mergesort")
+                for t in range(hi - lo):
+                    childbuf[d, t] = free[lo + order[t]]
+                nchild[d] = hi - lo
+                cidx[d] = 0
+                bnd[d] = bound
+                lohi[d, 0] = lo
+                lohi[d, 1] = hi
+                continue
+            # pruned or done: back to the parent
+            if d == 0:
+                ints[0], ints[1], ints[2] = d, 0, nodes
+                return 0
+            d -= 1
+            col_fixed[comp[fix[d]]] = False
+            continue
+        # at depth d, between children
+        best_val = scal[0]
+        done = cidx[d] >= nchild[d]
+        if not done and best_val < np.inf and bnd[d] >= best_val - 1e-9 * max(1.0, abs(best_val)):
+            done = True
+        if done:
+            if d == 0:
+                ints[0], ints[1], ints[2] = d, 0, nodes
+                return 0
+            d -= 1
+            col_fixed[comp[fix[d]]] = False
+            continue
+        p = childbuf[d, cidx[d]]
+        cidx[d] += 1
+        fix[d] = p
+        nf = nfree[d]
+        k = 0
+        for t in range(nf):
+            q = freebuf[d, t]
+            if lohi[d, 0] <= t < lohi[d, 1] or wb[p, q] == np.inf:
+                continue
+            freebuf[d + 1, k] = q
+            k += 1
+        nfree[d + 1] = k
+        for q in range(p_count):
+            basebuf[d + 1, q] = basebuf[d, q] + wb[p, q] + wb[q, p]
+        g[d + 1] = g[d] + basebuf[d, p]
+        for j in range(nc):
+            wsum[d + 1, j] = wsum[d, j] + col_slack[p, j]
+        col_fixed[comp[p]] = True
+        d += 1
+        pending = 1
+
+
+def search(hg: HahnGrant, w: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[np.int64],
+           incumbent: NDArray[np.int64] | None, node_limit: int, deadline: float,
+           chunk: int = 2000) -> tuple[NDArray[np.int64] | None, float, int, float, str]:
+    """Depth-first branch and bound on the Hahn-Grant form (compiled; see
+    :func:`hiercorr.qap.branch_and_bound`).
+
+    Parameters
+    ----------
+    hg : HahnGrant
+    w : (P, P) float64
+        The problem's own quadratic weights (candidates are valued on them).
+    lin : (P,) float64
+        The problem's own linear costs.
+    rows : (P,) int64
+    incumbent : (n,) int64 or None
+        Pairs of a known solution.
+    node_limit : int
+        0: none.
+    deadline : float
+        ``time.perf_counter()`` value; checked every ``chunk`` nodes.
+
+    Returns
+    -------
+    sel : (n,) int64 or None
+        Best pairs found (None if none).
+    value : float
+    nodes : int
+    root_bound : float
+    stopped_by : str
+        "", "nodes" or "time".
+    """
+    import time
+
+    p_count = rows.size
+    n = int(rows.max()) + 1
+    nc = int(hg.lead_slack.size)
+    freebuf = np.zeros((n + 1, p_count), np.int64)
+    freebuf[0] = np.arange(p_count)
+    nfree = np.zeros(n + 1, np.int64)
+    nfree[0] = p_count
+    basebuf = np.zeros((n + 1, p_count))
+    basebuf[0] = hg.lin
+    wsum = np.zeros((n + 1, nc))
+    wsum[0] = hg.lead_slack
+    best = np.full(n, -1, np.int64)
+    scal = np.array([np.inf, np.inf])
+    if incumbent is not None:
+        best[:] = incumbent
+        scal[0] = _value(np.ascontiguousarray(incumbent, dtype=np.int64), n, lin, w)
+    ints = np.array([0, 1, 0], np.int64)
+    state = (freebuf, nfree, basebuf, np.zeros(n + 1), wsum, np.zeros(nc, np.bool_), np.zeros(n + 1, np.int64),
+             np.zeros((n + 1, p_count), np.int64), np.zeros(n + 1, np.int64), np.zeros(n + 1, np.int64),
+             np.zeros(n + 1), np.zeros((n + 1, 2), np.int64), best, scal, ints)
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    stopped = ""
+    while True:
+        stop_at = int(ints[2]) + chunk
+        code = _search(hg.c, w, lin, rows, hg.col_index, n, nc, hg.const, hg.col_slack, hg.slack_order,
+                       *state, stop_at, int(node_limit))
+        if code == 0:
+            break
+        if code == 2:
+            stopped = "nodes"
+            break
+        if time.perf_counter() > deadline:
+            stopped = "time"
+            break
+    sel = None if best[0] < 0 else best.copy()
+    return sel, float(scal[0]), int(ints[2]), float(scal[1]), stopped
