@@ -61,7 +61,7 @@ ASCENT_ITERATIONS = 10
 NODE_ASCENT = 0
 """Default iterations of the same ascent on each node's subproblem."""
 
-HAHN_GRANT_ITERATIONS = 10
+HAHN_GRANT_ITERATIONS = 5
 """Most iterations of the Hahn-Grant ascent (``bound="hahn_grant"``); it stops earlier when an
 iteration gains less than a relative 1e-9."""
 
