@@ -17,7 +17,7 @@ from hiercorr.iqp import IQPProblem
 from hiercorr.plugins.solver_pulp import PulpSolver
 from hiercorr.qap import _blocked, branch_and_bound, drop_isolated_pairs, linear_assignment, local_search, pair_space
 
-pytestmark = pytest.mark.skipif(not qap_compiled.AVAILABLE, reason="numba is not installed")
+pytestmark = pytest.mark.skipif(not qap_compiled.available(), reason="numba is not installed")
 
 LEAF = Path(__file__).parent / "data" / "tosca_leaf_horse7.npz"
 

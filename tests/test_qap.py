@@ -228,3 +228,17 @@ def test_a_node_budget_stop_is_the_same_at_any_time_limit():
     answers = [PulpSolver(presolve_nodes=20, enumerate_below=0, time_limit=t).solve(problem) for t in (5.0, 60.0)]
     assert all(a.status == "feasible" and "node budget" in a.message for a in answers)
     np.testing.assert_array_equal(answers[0].assignment, answers[1].assignment)
+
+
+def test_hahn_grant_bound_falls_back_to_gl_without_the_compiled_kernels(monkeypatch) -> None:
+    from hiercorr import qap_compiled
+
+    problem = _near_isometric(8, 20, 3, candidates=4)
+    space = pair_space(problem)
+    want = branch_and_bound(space, bound="gl")
+    monkeypatch.setattr(qap_compiled, "_ready", [False])
+    got = branch_and_bound(space, bound="hahn_grant")
+    assert got.proven and got.nodes == want.nodes
+    assert got.value == want.value and np.array_equal(got.sel, want.sel)
+    with pytest.raises(SolverError, match="bound must be"):
+        branch_and_bound(space, bound="exact")

@@ -579,8 +579,13 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
     n = space.n
     if bound not in ("gl", "hahn_grant"):
         raise SolverError(f"bound must be 'gl' or 'hahn_grant', got {bound!r}")
-    if bound == "hahn_grant" and qap_compiled.AVAILABLE and n > 1:
-        return _compiled_search(space, incumbent, node_limit, deadline)
+    if bound == "hahn_grant" and n > 1 and qap_compiled.available():
+        try:
+            return _compiled_search(space, incumbent, node_limit, deadline)
+        except SolverError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a kernel that fails to compile: the numpy bound
+            qap_compiled.disable(f"{type(exc).__name__}: {exc}")
     const, lin2, wb = reformulate(space, ascent)
     best_sel = None if incumbent is None else np.array(incumbent, dtype=np.int64)
     best_val = math.inf if best_sel is None else space.value(best_sel)

@@ -8,36 +8,50 @@ with an inner linear assignment per pair in place of per-row minima: it sees the
 constraints, which carry the gap between the row-minima bound and the optimum on the matcher's
 leaf IQPs (docs/benchmarks.md, "Issue 13, fourth part").
 
-numba is imported lazily: :data:`AVAILABLE` is False when it is missing or fails to compile, and
-:mod:`hiercorr.qap` then keeps its numpy row-minima ascent (the same optima, weaker bounds, so
-more nodes). The first call of a process compiles (or loads from numba's on-disk cache).
+numba is imported, and the kernels compiled, on the first call of :func:`available` (not at
+import: ``hiercorr`` commands that solve no IQP do not pay for it). It returns False when numba is
+missing or a kernel fails to compile; :mod:`hiercorr.qap` then keeps its numpy row-minima bound
+(the same optima, more nodes). A first compile takes ~12 s once per installation (numba's on-disk
+cache), loading the cache ~0.4 s once per process (docs/dependencies.md).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["AVAILABLE", "HahnGrant", "lap_duals", "hahn_grant"]
+__all__ = ["available", "disable", "HahnGrant", "lap_duals", "hahn_grant", "search"]
 
 log = logging.getLogger(__name__)
 
-try:  # pragma: no cover - exercised through AVAILABLE
-    import numba
+_KERNELS = ("_lap_sparse", "_hahn_grant", "_node_bound", "_value", "_search")
+_ready: list[bool] = []  # [] until the first available(); then [True] or [False]
 
-    _njit: Any = numba.njit(cache=True, nogil=True)
-    AVAILABLE = True
-except Exception as exc:  # noqa: BLE001 - any import failure means "no compiled path"
-    log.debug("numba unavailable (%s): the presolve uses its numpy ascent", exc)
-    AVAILABLE = False
 
-    def _njit(f: Any) -> Any:
-        return f
+def available() -> bool:
+    """Whether the compiled kernels can be used (imports numba and wraps them on the first call)."""
+    if not _ready:
+        try:
+            import numba
+
+            for name in _KERNELS:  # in call order: a kernel's callees are wrapped when it compiles
+                globals()[name] = numba.njit(cache=True, nogil=True)(globals()[name])
+            _ready.append(True)
+        except Exception as exc:  # noqa: BLE001 - any failure means "no compiled path"
+            log.info("numba unavailable (%s): the IQP presolve uses its numpy bound", exc)
+            _ready.append(False)
+    return _ready[0]
+
+
+def disable(reason: str) -> None:
+    """Stop using the compiled kernels in this process (e.g. a kernel failed to compile)."""
+    log.warning("compiled IQP presolve disabled (%s): using the numpy bound", reason)
+    _ready[:] = [False]
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,82 +93,14 @@ class HahnGrant:
     slack_order: NDArray[np.int64]
 
 
-@_njit
-def _lap(cost: NDArray[np.float64], u: NDArray[np.float64], v: NDArray[np.float64],
-         col4row: NDArray[np.int64]) -> float:
-    """Minimum assignment of every row of ``cost`` (nr <= nc, +inf = forbidden) to distinct
-    columns. Fills the duals ``u`` (nr), ``v`` (nc, <= 0, 0 on unassigned columns) with
-    ``u[i] + v[j] <= cost[i, j]`` and equality on the assignment ``col4row``; returns the value
-    (``u.sum() + v.sum()``), +inf when no assignment exists."""
-    nr, nc = cost.shape
-    u[:] = 0.0
-    v[:] = 0.0
-    col4row[:] = -1
-    row4col = np.full(nc, -1, np.int64)
-    path = np.full(nc, -1, np.int64)
-    spc = np.empty(nc)
-    remaining = np.empty(nc, np.int64)
-    sr = np.zeros(nr, np.bool_)
-    sc = np.zeros(nc, np.bool_)
-    for cur in range(nr):
-        i = cur
-        min_val = 0.0
-        n_rem = nc
-        for it in range(nc):
-            remaining[it] = nc - it - 1
-        sr[:] = False
-        sc[:] = False
-        spc[:] = np.inf
-        sink = -1
-        while sink == -1:
-            index = -1
-            lowest = np.inf
-            sr[i] = True
-            for it in range(n_rem):
-                j = remaining[it]
-                r = min_val + cost[i, j] - u[i] - v[j]
-                if r < spc[j]:
-                    path[j] = i
-                    spc[j] = r
-                if spc[j] < lowest or (spc[j] == lowest and row4col[j] == -1):
-                    lowest = spc[j]
-                    index = it
-            min_val = lowest
-            if min_val == np.inf:
-                return np.inf
-            j = remaining[index]
-            if row4col[j] == -1:
-                sink = j
-            else:
-                i = row4col[j]
-            sc[j] = True
-            n_rem -= 1
-            remaining[index] = remaining[n_rem]
-        u[cur] += min_val
-        for r_ in range(nr):
-            if sr[r_] and r_ != cur:
-                u[r_] += min_val - spc[col4row[r_]]
-        for c_ in range(nc):
-            if sc[c_]:
-                v[c_] -= min_val - spc[c_]
-        j = sink
-        while True:
-            i = path[j]
-            row4col[j] = i
-            nxt = col4row[i]
-            col4row[i] = j
-            j = nxt
-            if i == cur:
-                break
-    return u.sum() + v.sum()
-
-
-@_njit
 def _lap_sparse(start: NDArray[np.int64], ecol: NDArray[np.int64], ecost: NDArray[np.float64], nc: int,
                 u: NDArray[np.float64], v: NDArray[np.float64], col4row: NDArray[np.int64]) -> float:
-    """:func:`_lap` on a sparse matrix: row ``i``'s entries are ``ecol[start[i]:start[i + 1]]``
-    with costs ``ecost`` (every other entry +inf). Same duals and value; the Dijkstra scans only
-    the entries and the columns reached."""
+    """Minimum assignment of every row to distinct columns on a sparse matrix: row ``i``'s
+    entries are ``ecol[start[i]:start[i + 1]]`` with costs ``ecost`` (every other entry +inf),
+    nr <= nc. Fills the duals ``u`` (nr), ``v`` (nc, <= 0, 0 on unassigned columns) with
+    ``u[i] + v[j] <= cost[i, j]`` and equality on the assignment ``col4row``; returns the value
+    (``u.sum() + v.sum()``), +inf when no assignment exists. Crouse's shortest augmenting
+    paths; the Dijkstra scans only the entries and the columns reached."""
     nr = start.size - 1
     u[:nr] = 0.0
     v[:nc] = 0.0
@@ -235,7 +181,7 @@ def _lap_sparse(start: NDArray[np.int64], ecol: NDArray[np.int64], ecost: NDArra
 
 
 def lap_duals(cost: NDArray[np.float64]) -> tuple[float, NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-    """Linear assignment with its duals.
+    """Linear assignment with its duals (compiled: call :func:`available` first).
 
     Parameters
     ----------
@@ -250,14 +196,15 @@ def lap_duals(cost: NDArray[np.float64]) -> tuple[float, NDArray[np.int64], NDAr
     v : (nc,) float64
         ``u[i] + v[j] <= cost[i, j]``, ``v <= 0``, ``value = u.sum() + v.sum()``.
     """
-    c = np.ascontiguousarray(cost, dtype=np.float64)
+    c = np.asarray(cost, dtype=np.float64)
     nr, nc = c.shape
+    ri, ci = np.nonzero(np.isfinite(c))
+    start = np.searchsorted(ri, np.arange(nr + 1)).astype(np.int64)
     u, v, col = np.zeros(nr), np.zeros(nc), np.full(nr, -1, np.int64)
-    value = _lap(c, u, v, col)
+    value = _lap_sparse(start, ci.astype(np.int64), c[ri, ci], nc, u, v, col)
     return float(value), col, u, v
 
 
-@_njit
 def _hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[np.int64],
                 cols: NDArray[np.int64], n: int, nc: int, iterations: int, tol: float, vacc: NDArray[np.float64],
                 lvacc: NDArray[np.float64]) -> float:
@@ -392,7 +339,6 @@ def hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[n
                      slack_order=np.argsort(vacc, axis=1, kind="stable"))
 
 
-@_njit
 def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[np.int64],
                 rows: NDArray[np.int64], comp: NDArray[np.int64], nc: int, n_free_rows: int,
                 col_slack: NDArray[np.float64], slack_order: NDArray[np.int64], wsum: NDArray[np.float64],
@@ -475,50 +421,6 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
     return val + taken, nseg
 
 
-def node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[np.int64],
-               rows: NDArray[np.int64], hg: HahnGrant, n_free_rows: int, wsum: NDArray[np.float64],
-               col_fixed: NDArray[np.bool_]) -> tuple[float, NDArray[np.int64] | None, NDArray[np.float64], NDArray[np.int64]]:
-    """A branch-and-bound node's bound in the Hahn-Grant form (compiled).
-
-    Parameters
-    ----------
-    wb : (P, P) float64
-        ``hg.c``.
-    base : (P,) float64
-        Each pair's linear cost plus its weights with the fixed pairs.
-    free : (F,) int64
-        The free pairs, sorted by row.
-    rows : (P,) int64
-    hg : HahnGrant
-    n_free_rows : int
-    wsum : (nc,) float64
-        The leader's column slack plus the fixed pairs'.
-    col_fixed : (nc,) bool
-        Columns of the fixed pairs.
-
-    Returns
-    -------
-    bound : float
-        Without the fixed pairs' own cost and the constant; +inf when no completion exists.
-    chosen : (R,) int64 or None
-        The bound's assignment (one pair per free row).
-    h : (F,) float64
-        The free pairs' bound costs.
-    seg : (R,) int64
-        Start of each free row's run in ``free``.
-    """
-    f = free.size
-    h = np.empty(f)
-    chosen = np.empty(max(n_free_rows, 1), np.int64)
-    seg = np.empty(f + 1, np.int64)
-    val, nseg = _node_bound(wb, base, free, rows, hg.col_index, hg.lead_slack.size, n_free_rows,
-                            hg.col_slack, hg.slack_order, wsum, col_fixed, h, chosen, seg)
-    if not math.isfinite(val):
-        return math.inf, None, h, seg[:nseg]
-    return float(val), chosen[:nseg], h, seg[:nseg]
-
-
-@_njit
 def _value(sel: NDArray[np.int64], k: int, lin: NDArray[np.float64], w: NDArray[np.float64]) -> float:
     """F of the first ``k`` pairs of ``sel`` (ordered pairs, as :meth:`PairSpace.value`)."""
     tot = 0.0
@@ -530,7 +432,6 @@ def _value(sel: NDArray[np.int64], k: int, lin: NDArray[np.float64], w: NDArray[
     return tot
 
 
-@_njit
 def _search(wb: NDArray[np.float64], w: NDArray[np.float64], lin: NDArray[np.float64],
             rows: NDArray[np.int64], comp: NDArray[np.int64], n: int, nc: int, const: float,
             col_slack: NDArray[np.float64], slack_order: NDArray[np.int64],
@@ -700,8 +601,6 @@ def search(hg: HahnGrant, w: NDArray[np.float64], lin: NDArray[np.float64], rows
     stopped_by : str
         "", "nodes" or "time".
     """
-    import time
-
     p_count = rows.size
     n = int(rows.max()) + 1
     nc = int(hg.lead_slack.size)
