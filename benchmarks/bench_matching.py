@@ -10,14 +10,16 @@ Issue 13's goals: the default >= 5x faster than the game comparator, <= 0.03 s a
 
 It also counts, for the default solver, which path closed each IQP (``trivial``: no quadratic
 term or enumerated; ``presolve``: the branch and bound of :mod:`hiercorr.qap`; ``ilp``: the
-PuLP model; status ``feasible``: stopped by the time limit) and the sizes it closed, from the
-solver's DEBUG log records.
+PuLP model; status ``feasible``: stopped by the node budget or the time limit), the sizes it
+closed and the presolve's nodes, from the solver's DEBUG log records. ``hierarchical + pulp (gl
+bound)`` is the default with the presolve bound of before issue 13's fourth part.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import re
 import tempfile
 import time
 from collections import defaultdict
@@ -32,6 +34,7 @@ from hiercorr.pipeline import Pipeline
 
 METHODS = {
     "hierarchical + pulp (default)": {},
+    "hierarchical + pulp (gl bound)": {"solver": {"presolve_bound": "gl"}},
     "hierarchical + game": {"solver": {"use": "game"}},
     "hierarchical + lap": {"solver": {"use": "lap"}},
     "flat + pulp": {"matching": {"use": "flat"}},
@@ -46,20 +49,27 @@ class PathCounter(logging.Handler):
     def __init__(self) -> None:
         super().__init__(logging.DEBUG)
         self.sizes: dict[str, list[tuple[int, int]]] = defaultdict(list)
+        self.nodes: dict[str, list[int]] = defaultdict(list)
 
     def emit(self, record: logging.LogRecord) -> None:
         if record.msg.startswith("IQP %dx%d closed by"):
-            n, m, path, status = record.args[:4]  # type: ignore[index, misc]
-            self.sizes[path if status == "optimal" else "time-limited"].append((int(n), int(m)))
+            n, m, path, status, message = record.args[:5]  # type: ignore[index, misc]
+            key = path if status == "optimal" else "stopped"
+            self.sizes[key].append((int(n), int(m)))
+            found = re.search(r"(?:in|after) (\d+) nodes", str(message))
+            if found:
+                self.nodes[key].append(int(found.group(1)))
 
     def table(self) -> str:
         rows = []
-        for path in ("trivial", "presolve", "ilp", "time-limited"):
+        for path in ("trivial", "presolve", "ilp", "stopped"):
             got = self.sizes.get(path, [])
+            nodes = self.nodes.get(path, [])
             largest = max(got, key=lambda s: s[0] * s[1]) if got else None
             rows.append([path, len(got), f"{largest[0]}x{largest[1]}" if largest else "-",
-                         float(np.median([n * m for n, m in got])) if got else 0.0])
-        return table(["path", "IQPs closed", "largest (n x m)", "median n*m"], rows)
+                         float(np.median([n * m for n, m in got])) if got else 0.0,
+                         float(np.median(nodes)) if nodes else 0.0, max(nodes) if nodes else 0])
+        return table(["path", "IQPs closed", "largest (n x m)", "median n*m", "median nodes", "most nodes"], rows)
 
 
 def main() -> None:

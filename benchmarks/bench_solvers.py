@@ -4,7 +4,9 @@ For n = m in SIZES, a dense problem and a pruned one (5 candidates per row, the 
 linear cost) from :func:`hiercorr.conformance.random_iqp`, and a near-isometric leaf-like
 problem (n rows among 3n columns, 4 candidates per row, like the matcher's leaves); each solver
 is timed on each, and its objective is compared with the best objective any solver found
-(``gap``). ``pulp`` is the default (presolve, then the ILP for what is left); ``pulp-ilp-*``
+(``gap``). ``pulp`` is the default (presolve, then the ILP for what is left); ``pulp-gl`` the
+same with the presolve's bound before issue 13's fourth part (row minima, numpy; ``x gl``: the
+default's time over it, < 1 means faster); ``pulp-ilp-*``
 skip the presolve search (``presolve_nodes=0``): the ILP alone, from the local-search warm
 start (before issue 13 the default solver was that ILP from the linear-assignment start). Solvers that would be hopeless are skipped (exact
 above its max_rows, rlt1 above RLT1_MAX, the ILP-only variants above ILP_MAX).
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
 import time
 import warnings
 
@@ -82,13 +85,15 @@ def main(argv: list[str] | None = None) -> None:
         "game": GameSolver(),
         "exact": ExactSolver(time_limit=args.time_limit),
         "pulp": PulpSolver(time_limit=args.time_limit),
+        "pulp-gl": PulpSolver(time_limit=args.time_limit, presolve_bound="gl"),
         "pulp-ilp-glover": PulpSolver(time_limit=args.time_limit, presolve_nodes=0),
         "pulp-ilp-glover-cbc": PulpSolver(time_limit=args.time_limit, backend="cbc", presolve_nodes=0),
         "pulp-ilp-rlt1": PulpSolver(time_limit=args.time_limit, linearization="rlt1", presolve_nodes=0),
     }
     if args.solvers:
         solvers = {k: v for k, v in solvers.items() if k in args.solvers or k == "lap"}
-    header = f"{'n':>3} {'case':<8} {'solver':<20} {'seconds':>9} {'x lap':>9} {'status':<9} {'gap':>8}  path"
+    header = (f"{'n':>3} {'case':<8} {'solver':<20} {'seconds':>9} {'x lap':>9} {'x gl':>7} {'status':<9} {'gap':>8}"
+              "  path")
     print(header)
     print("-" * len(header))
     for n in args.sizes:
@@ -108,11 +113,15 @@ def main(argv: list[str] | None = None) -> None:
                 sec, sol = timed(solver, problem, repeat)
                 rows.append((label, sec, sol))
             best = min(sol.objective for _, _, sol in rows)
+            gl = next((sec for label, sec, _ in rows if label == "pulp-gl"), float("nan"))
             for label, sec, sol in rows:
                 gap = (sol.objective - best) / max(abs(best), 1e-12)
                 path = sol.message.split(":")[0] if label.startswith("pulp") else ""
-                print(f"{n:>3} {case:<8} {label:<20} {sec:>9.4f} {sec / base:>9.1f} {sol.status:<9} {gap:>8.2%}  {path}",
-                      flush=True)
+                nodes = re.search(r"in (\d+) nodes", sol.message)
+                path += f" ({nodes.group(1)} nodes)" if nodes else ""
+                vs_gl = f"{sec / gl:>7.3f}" if label == "pulp" else " " * 7
+                print(f"{n:>3} {case:<8} {label:<20} {sec:>9.4f} {sec / base:>9.1f} {vs_gl} {sol.status:<9} {gap:>8.2%}"
+                      f"  {path}", flush=True)
 
 
 if __name__ == "__main__":

@@ -572,7 +572,7 @@ def _search(wb: NDArray[np.float64], w: NDArray[np.float64], lin: NDArray[np.flo
 
 def search(hg: HahnGrant, w: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[np.int64],
            incumbent: NDArray[np.int64] | None, node_limit: int, deadline: float,
-           chunk: int = 2000) -> tuple[NDArray[np.int64] | None, float, int, float, str]:
+           chunk: int = 500) -> tuple[NDArray[np.int64] | None, float, int, float, str]:
     """Depth-first branch and bound on the Hahn-Grant form (compiled; see
     :func:`hiercorr.qap.branch_and_bound`).
 
