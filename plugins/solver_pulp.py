@@ -265,7 +265,7 @@ class PulpSolver:
     Paths, in order (the message of the solution names the one that closed the problem):
     ``trivial`` (no quadratic term: the linear assignment; or few enough assignments to
     enumerate), ``presolve`` (a local search from the linear assignment gives the incumbent,
-    then branch and bound with Gilmore-Lawler bounds on a dual-ascent reformulation,
+    then branch and bound on a Hahn-Grant reformulation, compiled (``presolve_bound``),
     :func:`hiercorr.qap.branch_and_bound`, proves it or improves it within ``presolve_nodes``
     nodes), ``ilp`` (the linearised IQP over only the pairs whose bound is below the incumbent,
     warm-started from it). ``time_limit`` stops any path (status "feasible").

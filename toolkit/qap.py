@@ -12,7 +12,9 @@ solution picks one pair in every row with distinct columns; its value is
 (ordered pairs). Nothing here assumes how ``w`` was made: it is any nonnegative symmetric matrix
 that is 0 between pairs sharing a row or a column.
 
-The functions are pure: arrays in, arrays out; deadlines and node budgets are arguments.
+The functions are pure: arrays in, arrays out; deadlines and node budgets are arguments. The
+branch and bound's default bound for the ``pulp`` solver, ``bound="hahn_grant"``, runs in
+:mod:`hiercorr.qap_compiled` (numba); ``bound="gl"`` is the numpy one here.
 """
 
 from __future__ import annotations
