@@ -12,7 +12,9 @@ solution picks one pair in every row with distinct columns; its value is
 (ordered pairs). Nothing here assumes how ``w`` was made: it is any nonnegative symmetric matrix
 that is 0 between pairs sharing a row or a column.
 
-The functions are pure: arrays in, arrays out; deadlines and node budgets are arguments.
+The functions are pure: arrays in, arrays out; deadlines and node budgets are arguments. The
+branch and bound's default bound for the ``pulp`` solver, ``bound="hahn_grant"``, runs in
+:mod:`hiercorr.qap_compiled` (numba); ``bound="gl"`` is the numpy one here.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from . import qap_compiled
 from ._arrays import readonly
 from .errors import SolverError
 from .iqp import IQPProblem
@@ -59,6 +62,10 @@ ASCENT_ITERATIONS = 10
 
 NODE_ASCENT = 0
 """Default iterations of the same ascent on each node's subproblem."""
+
+HAHN_GRANT_ITERATIONS = 5
+"""Most iterations of the Hahn-Grant ascent (``bound="hahn_grant"``); it stops earlier when an
+iteration gains less than a relative 1e-9."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -446,12 +453,14 @@ def _gl_costs(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[
 
 
 def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairSpace,
-                free: NDArray[np.int64], n_free_rows: int, ascent: int = 0
+                free: NDArray[np.int64], n_free_rows: int, ascent: int = 0,
+                extra: NDArray[np.float64] | None = None
                 ) -> tuple[float, NDArray[np.int64] | None, NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
     """Bound of a node from its free pairs: (bound, completing pairs or None, h, row runs, the
     free pairs that remain after dropping those without a completion).
 
     ``n_free_rows`` rows are unfixed; if some has no free pair left the node is infeasible.
+    ``extra`` (one per free pair, without ``ascent``) is added to the free pairs' bound costs.
     """
     empty = np.zeros(0, dtype=np.int64)
     if free.size == 0:
@@ -478,6 +487,8 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairS
         h = lin + mins.sum(axis=1)
     else:
         h = _gl_costs(wb, base, free, rows[seg], seg)
+        if extra is not None:
+            h = h + extra
     bound, chosen = _lap_bound(space, free, run, seg, h)
     return bound + const, chosen, h, seg, free
 
@@ -508,7 +519,8 @@ def _lap_bound(space: PairSpace, free: NDArray[np.int64], r_of: NDArray[np.int64
 
 def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = None, *,
                      node_limit: int = 0, deadline: float = math.inf,
-                     ascent: int = ASCENT_ITERATIONS, node_ascent: int = NODE_ASCENT) -> BranchAndBoundResult:
+                     ascent: int = ASCENT_ITERATIONS, node_ascent: int = NODE_ASCENT,
+                     bound: str = "gl") -> BranchAndBoundResult:
     """Depth-first branch and bound on the assignment with the Gilmore-Lawler bound of the
     :func:`reformulate` form of the objective (same value for every feasible assignment).
 
@@ -534,6 +546,12 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         bound on the problem as given).
     node_ascent : int
         Iterations of the same ascent on each node's subproblem.
+    bound : {"gl", "hahn_grant"}
+        "gl": the row-minima ascent of :func:`reformulate` (``ascent`` iterations).
+        "hahn_grant": the Hahn-Grant ascent with inner linear assignments
+        (:func:`hiercorr.qap_compiled.hahn_grant`, ``HAHN_GRANT_ITERATIONS``), whose column
+        slacks each node takes back on the columns its completions must leave unused; needs
+        numba, falls back to "gl" without it. Same optimum, fewer nodes.
 
     Returns
     -------
@@ -553,7 +571,7 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         if incumbent is not None and np.all(back[np.asarray(incumbent)] >= 0):
             start = back[np.asarray(incumbent)]
         res = branch_and_bound(restrict(space, keep), start, node_limit=node_limit, deadline=deadline,
-                               ascent=ascent, node_ascent=node_ascent)
+                               ascent=ascent, node_ascent=node_ascent, bound=bound)
         if incumbent is not None and start is None and space.value(np.asarray(incumbent)) <= res.value:
             return BranchAndBoundResult(sel=np.array(incumbent, dtype=np.int64), value=space.value(np.asarray(incumbent)),
                                         proven=res.proven, nodes=res.nodes, root_bound=res.root_bound,
@@ -561,6 +579,15 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         return BranchAndBoundResult(sel=idx[res.sel], value=res.value, proven=res.proven, nodes=res.nodes,
                                     root_bound=res.root_bound, stopped_by=res.stopped_by)
     n = space.n
+    if bound not in ("gl", "hahn_grant"):
+        raise SolverError(f"bound must be 'gl' or 'hahn_grant', got {bound!r}")
+    if bound == "hahn_grant" and n > 1 and qap_compiled.available():
+        try:
+            return _compiled_search(space, incumbent, node_limit, deadline)
+        except SolverError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a kernel that fails to compile: the numpy bound
+            qap_compiled.disable(f"{type(exc).__name__}: {exc}")
     const, lin2, wb = reformulate(space, ascent)
     best_sel = None if incumbent is None else np.array(incumbent, dtype=np.int64)
     best_val = math.inf if best_sel is None else space.value(best_sel)
@@ -626,6 +653,21 @@ def branch_and_bound(space: PairSpace, incumbent: NDArray[np.int64] | None = Non
         raise SolverError(f"the IQP is infeasible: no assignment of all {n} rows to distinct allowed columns")
     return BranchAndBoundResult(sel=best_sel, value=float(best_val), proven=not stopped, nodes=nodes,
                                 root_bound=float(root_bound), stopped_by=stopped)
+
+
+def _compiled_search(space: PairSpace, incumbent: NDArray[np.int64] | None, node_limit: int,
+                     deadline: float) -> BranchAndBoundResult:
+    """:func:`branch_and_bound` with ``bound="hahn_grant"``, in :mod:`hiercorr.qap_compiled`."""
+    hg = qap_compiled.hahn_grant(_blocked(space), space.lin, space.rows, space.cols, HAHN_GRANT_ITERATIONS)
+    start = None if incumbent is None else np.asarray(incumbent, dtype=np.int64)
+    sel, value, nodes, root_bound, stopped = qap_compiled.search(hg, space.w, space.lin, space.rows, start,
+                                                                 node_limit, deadline)
+    if sel is None:
+        if stopped:
+            raise SolverError(f"no feasible assignment found before the search stopped ({stopped})")
+        raise SolverError(f"the IQP is infeasible: no assignment of all {space.n} rows to distinct allowed columns")
+    return BranchAndBoundResult(sel=sel, value=value, proven=not stopped, nodes=nodes, root_bound=root_bound,
+                                stopped_by=stopped)
 
 
 def pair_lower_bounds(space: PairSpace, ascent: int = ASCENT_ITERATIONS) -> NDArray[np.float64]:
