@@ -16,13 +16,12 @@ import scipy.sparse as sp
 from conftest import data_path, icosphere
 
 from hiercorr import Mesh
-from hiercorr.mesh import edge_keys, unique_rows
-from hiercorr.meshfiles import _merge_duplicate_vertices as _old_merge_duplicate_vertices
+from hiercorr.mesh import edge_keys, merge_duplicate_vertices, unique_rows
 from hiercorr.meshfiles import read_mesh
 from hiercorr.orientation import _unit, face_gradients, keypoint_frames, outward_sign
 from hiercorr.plugins import harris3d
 from hiercorr.plugins.geodesics import heat_distances
-from hiercorr.preprocess import _merge_duplicate_vertices, clean_mesh
+from hiercorr.preprocess import clean_mesh
 from hiercorr.repair import _corner_components, _orient, _overshared_edges, make_manifold
 from hiercorr.rings import adaptive_rings, ring_matrix
 
@@ -140,9 +139,18 @@ def test_components_without_the_adjacency_as_with_it(mesh):
 # ---------------------------------------------------------------------------------------------
 
 
+def _old_merge_duplicate_vertices(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    _, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return first[order], rank[inverse]
+
+
 @pytest.mark.parametrize("mesh", MESHES)
-def test_merge_duplicate_vertices_as_the_reader_does(mesh):
-    for got, want in zip(_merge_duplicate_vertices(mesh.vertices), _old_merge_duplicate_vertices(mesh.vertices)):
+def test_merge_duplicate_vertices_as_np_unique_does(mesh):
+    for got, want in zip(merge_duplicate_vertices(mesh.vertices), _old_merge_duplicate_vertices(mesh.vertices)):
         assert np.array_equal(got, want)
 
 

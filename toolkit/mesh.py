@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from ._arrays import readonly, set_frozen
 from .errors import InvalidMeshError
 
-__all__ = ["Mesh", "unique_rows", "edge_keys"]
+__all__ = ["Mesh", "unique_rows", "edge_keys", "merge_duplicate_vertices"]
 
 
 def _packed_keys(rows: NDArray[np.generic]) -> NDArray[np.int64] | None:
@@ -287,3 +287,27 @@ class Mesh:
 
     def __repr__(self) -> str:
         return f"Mesh(n_vertices={self.n_vertices}, n_faces={self.n_faces}, area={self.area:.4g})"
+
+
+def merge_duplicate_vertices(vertices: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Group exactly equal vertex positions, numbering the groups by first appearance.
+
+    The answer of ``np.unique(vertices, axis=0)`` with first indices, by :func:`unique_rows`
+    (2x faster); used by the mesh readers and by :func:`hiercorr.preprocess.clean_mesh`.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+
+    Returns
+    -------
+    keep : (k,) int64
+        The first input vertex of each group, increasing.
+    new_of_old : (n,) int64
+        The group of each input vertex.
+    """
+    first, inverse, _ = unique_rows(vertices)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return first[order], rank[inverse]

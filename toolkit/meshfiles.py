@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidMeshError, MeshIOError
 from .fileio import atomic_write_bytes, check_writable
-from .mesh import Mesh
+from .mesh import Mesh, merge_duplicate_vertices
 
 __all__ = [
     "SUPPORTED_EXTENSIONS",
@@ -97,30 +97,6 @@ def _text_lines(path: Path, data: bytes, kind: str) -> list[str]:
             raise MeshIOError(f"{path}: not a text {kind} file") from None
     lines = (ln.split("#", 1)[0].strip() for ln in text.splitlines())
     return [ln for ln in lines if ln]
-
-
-def _merge_duplicate_vertices(
-    vertices: NDArray[np.float64],
-) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Group exactly equal vertex positions, numbering the groups by first appearance.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64
-
-    Returns
-    -------
-    keep : (k,) int64
-        The first input vertex of each group, increasing.
-    new_of_old : (n,) int64
-        The group of each input vertex.
-    """
-    _, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    order = np.argsort(first, kind="stable")
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    return first[order].astype(np.int64), rank[inverse].astype(np.int64)
 
 
 def _triangulate(polygons: list[list[int]]) -> NDArray[np.int64]:
@@ -296,7 +272,7 @@ def _read_stl(path: Path, real: Path, data: bytes) -> tuple[NDArray[np.float64],
     v, f = _read_with_open3d(path, real, "STL")
     if v.shape[0] == 0 or f.shape[0] == 0:
         raise MeshIOError(f"{path}: Open3D read no triangles from the STL file (corrupt file?)")
-    keep, new_of_old = _merge_duplicate_vertices(v)
+    keep, new_of_old = merge_duplicate_vertices(v)
     return v[keep], new_of_old[f]
 
 

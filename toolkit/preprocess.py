@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from ._arrays import readonly, set_frozen
 from .errors import InvalidMeshError
-from .mesh import Mesh, edge_keys, unique_rows
+from .mesh import Mesh, edge_keys, merge_duplicate_vertices, unique_rows
 from .meshfiles import _make_mesh, _o3d, _quiet_open3d
 from .params import check_int
 
@@ -140,26 +140,6 @@ def _nearest(points: NDArray[np.float64], queries: NDArray[np.float64]) -> NDArr
     return np.asarray(best, dtype=np.int64)
 
 
-def _merge_duplicate_vertices(vertices: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Group exactly equal vertex positions, numbering the groups by first appearance.
-
-    The answer of :func:`hiercorr.meshfiles._merge_duplicate_vertices` (``np.unique(axis=0)``)
-    by :func:`hiercorr.mesh.unique_rows`, 2x faster.
-
-    Returns
-    -------
-    keep : (k,) int64
-        The first input vertex of each group, increasing.
-    new_of_old : (n,) int64
-        The group of each input vertex.
-    """
-    first, inverse, _ = unique_rows(vertices)
-    order = np.argsort(first, kind="stable")
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    return first[order], rank[inverse]
-
-
 def _submesh_map(mesh: Mesh, vertices: NDArray[np.float64], faces: NDArray[np.int64],
                  rep_of_input: NDArray[np.int64], report: dict[str, int]) -> VertexMap:
     """Keep the vertices that ``faces`` references, renumbered in input order.
@@ -209,7 +189,7 @@ def clean_mesh(mesh: Mesh) -> VertexMap:
         If no face is left.
     """
     v = mesh.vertices
-    keep, group = _merge_duplicate_vertices(v)
+    keep, group = merge_duplicate_vertices(v)
     rep = keep[group]  # representative input vertex of each input vertex
     faces = rep[mesh.faces]
     n_dup_v = mesh.n_vertices - keep.size
