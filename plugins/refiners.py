@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from hiercorr.errors import RefinementError
@@ -145,8 +146,9 @@ class FunctionalMapRefiner:
         increasing order, clipped to the spectra), the functional map is fitted by least
         squares to the map of every source vertex and the map read again (with the same
         candidate lists). Steps above ``k_final`` add detail the samples cannot carry (tosca5k
-        wolf1 0.0056 -> 0.0042, cat1 at 10k 0.0261 -> 0.0235 with (90, 100)); each step costs
-        one more extraction. () turns it off (the third session's refiner).
+        wolf1 0.0056 -> 0.0042, cat1 at 10k 0.0261 -> 0.0235 with (90, 100)); each step
+        searches around the last map's image (the 16 cells of the sample nearest it), no
+        coarse search. () turns it off (the third session's refiner).
     adjoint : bool
         Read point-to-point maps in ZoomOut's adjoint form (rows of ``Phi_a`` against rows of
         ``Phi_b C^T``); False reads the direct form (rows of ``Phi_a C`` against ``Phi_b``), the
@@ -251,9 +253,12 @@ class FunctionalMapRefiner:
                 c, restarted = self._orientation_rounds(source, target, samp_a, samp_b, c, images, restart, grow)
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
             out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
-            for k in sorted({min(k, kmax) for k in self.polish_k}):  # ZoomOut steps on every source vertex
-                c = functional_map_from_pointwise(phi_a[:, :k], phi_b[out, :k])
-                out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
+            if self.polish_k:
+                near = cKDTree(target.mesh.vertices[samp_b])
+            for k in sorted({min(k, kmax) for k in self.polish_k}):  # ZoomOut steps on every source vertex,
+                c = functional_map_from_pointwise(phi_a[:, :k], phi_b[out, :k])  # searched around the last map
+                start = np.asarray(near.query(target.mesh.vertices[out])[1], dtype=np.int64)
+                out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint, start=start)
         if restarted:  # trust only the seed pairs the new map agrees with (3-D, within 5% of sqrt(area))
             xb = target.mesh.vertices
             keep = keep & (np.linalg.norm(xb[out[pa]] - xb[pb], axis=1) <= 0.05 * np.sqrt(target.mesh.area))

@@ -66,6 +66,25 @@ def test_local_search_with_every_candidate_equals_the_global_search():
     assert np.array_equal(local_nearest_rows(q, b, cand, np.zeros(200, np.int64)), nearest_rows(q, b))
 
 
+def test_local_search_groups_queries_by_list_and_the_start_skips_the_coarse_search():
+    from hiercorr.fmap import sampled_pointwise_map
+
+    rng = np.random.default_rng(5)
+    pts = rng.standard_normal((400, 3))
+    phi_a, phi_b = rng.standard_normal((300, 6)), rng.standard_normal((400, 6))
+    samples = grid_sample(pts, 60)
+    cand = candidate_lists(pts, samples, 4)
+    c = np.eye(6)
+    start = rng.integers(0, samples.size, size=300)
+    got = local_nearest_rows(phi_a, phi_b, cand, start)
+    for i in range(0, 300, 37):  # one query at a time, by brute force over its own list
+        row = cand[start[i]][cand[start[i]] >= 0]
+        assert got[i] == row[np.argmin(np.sum((phi_b[row] - phi_a[i]) ** 2, axis=1))]
+    coarse = nearest_rows(phi_a, phi_b[samples])
+    assert np.array_equal(sampled_pointwise_map(c, phi_a, phi_b, samples, cand, start=coarse),
+                          sampled_pointwise_map(c, phi_a, phi_b, samples, cand))
+
+
 def test_candidate_lists_cover_every_point():
     rng = np.random.default_rng(3)
     p = rng.random((2000, 3))

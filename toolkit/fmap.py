@@ -347,7 +347,7 @@ def functional_map_from_pointwise(phi_a: NDArray[np.float64], phi_b_mapped: NDAr
 
 def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
                           samples_b: NDArray[np.int64], candidates: NDArray[np.int64],
-                          adjoint: bool = True) -> NDArray[np.int64]:
+                          adjoint: bool = True, start: NDArray[np.int64] | None = None) -> NDArray[np.int64]:
     """Point-to-point map of a functional map, searched coarse to fine: each query row of
     ``phi_a`` finds its nearest target sample in the embedding ``phi_b @ C.T``, then its nearest
     target vertex among that sample's candidate list (:func:`candidate_lists`).
@@ -365,6 +365,9 @@ def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
         Per sample, target vertices to compare (-1 padded).
     adjoint : bool
         As for :func:`pointwise_map`.
+    start : (q,) int64, optional
+        Each query's sample (an index into ``samples_b``) to search around, for instance the
+        sample nearest its image under a previous map: the coarse search is skipped.
 
     Returns
     -------
@@ -378,7 +381,7 @@ def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
     else:
         emb = np.asarray(phi_a[:, :ka] @ fmap, dtype=np.float32)
         base = np.asarray(phi_b[:, :kb], dtype=np.float32)
-    best = nearest_rows(emb, base[samples_b])
+    best = nearest_rows(emb, base[samples_b]) if start is None else np.asarray(start, dtype=np.int64)
     return local_nearest_rows(emb, base, candidates, best)
 
 
