@@ -6,8 +6,10 @@ centred at each landmark, in the spectral basis, plus Laplacian commutativity), 
 by ZoomOut on evenly spread samples of both shapes; when part of that map reverses the
 surface's orientation (a region sent onto its mirror twin), ZoomOut restarts from the part that
 keeps it and from the part that reverses it (a clean whole-shape mirror is the symmetric
-ambiguity; a map half on each side is the error); the final point-to-point map is read once for every working-mesh vertex of the source. Its constants and the experiment that chose
-them: docs/paper-reading.md, "Issue 12".
+ambiguity; a map half on each side is the error); the point-to-point map is then read for every
+working-mesh vertex of the source and sharpened by ZoomOut steps on that dense map. Its
+constants and the experiments that chose them: docs/paper-reading.md, "Issue 12" (and its
+third and fourth sessions).
 """
 
 from __future__ import annotations
