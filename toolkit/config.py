@@ -154,6 +154,13 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_int(owner, "n_cores", out["n_cores"], low=1)
         check_float(owner, "border_radius", out["border_radius"], low=0.0)
         check_float(owner, "min_trust", out["min_trust"], low=0.0, high=1.0)
+        check_bool(owner, "rescale_descriptors", out["rescale_descriptors"])
+        from .partial_scale import AREA_RATIO_SOURCES
+
+        if out["area_ratio"] not in AREA_RATIO_SOURCES:
+            raise ConfigError(f"{owner}: area_ratio must be one of {AREA_RATIO_SOURCES}, got {out['area_ratio']!r}")
+        if not isinstance(out["refiner"], str):
+            raise ConfigError(f"{owner}: refiner must be a refiner plugin name or \"\", got {out['refiner']!r}")
     elif section == "plugins":
         disable = out["disable"]
         if not isinstance(disable, (list, tuple)) or not all(isinstance(d, str) for d in disable):

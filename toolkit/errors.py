@@ -17,6 +17,7 @@ __all__ = [
     "DuplicatePluginError",
     "TooFewKeypointsError",
     "OrientationError",
+    "PartialMatchingError",
     "SolverError",
     "PreparedShapeError",
     "OutputExistsError",
@@ -140,3 +141,7 @@ class HiercorrWarning(UserWarning):
 
 class OrientationError(HiercorrError, ValueError):
     """Orientation frames (:mod:`hiercorr.orientation`) got inconsistent or non-finite input."""
+
+
+class PartialMatchingError(HiercorrError, ValueError):
+    """Partial matching (issue 15) was given settings or shapes it cannot work with."""

@@ -373,6 +373,7 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
 PARTIAL_DEFAULTS: dict[str, object] = {
     "enabled": False, "sharpness": 2.0, "tolerance": 0.03, "grow": True,
     "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "border_radius": 0.05, "min_trust": 0.5,
+    "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_fmap",
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
 ``sharpness`` of the consistency game per median keypoint distance; ``tolerance``, the largest
@@ -382,7 +383,14 @@ core game may choose from besides the matcher's pairs (0: the matcher's pairs on
 ``grow_candidates``, the nearest targets by point descriptor that growing may pick from (0: any
 target); ``n_cores``, rival cores tried (:func:`filter_matches`);
 ``border_radius``, the distance to a hole or boundary (unit-area units) at which a keypoint's
-trust reaches 0.63; ``min_trust``, below which a keypoint is not matched by growing."""
+trust reaches 0.63; ``min_trust``, below which a keypoint is not matched by growing;
+``area_ratio``, how the share of the target's area kept by the source is found before matching
+(:data:`hiercorr.partial_scale.AREA_RATIO_SOURCES`: ``"units"``, from the areas in the user's
+units, the source then expressed in the target's units; ``"none"``, the third session's mode);
+``rescale_descriptors``, recompute the source's HKS / WKS at the target's times / energies
+carried to the source (:func:`hiercorr.partial_scale.in_target_units`); ``refiner``, the
+refiner plugin that replaces the default ``fmap`` in partial mode (``""`` keeps ``[refine]``);
+docs/paper-reading.md, "Issue 15, partial shapes (fourth session)", has the measurements."""
 
 
 ROBUST_PRESET: dict[str, dict[str, object]] = {"partial": {"enabled": True}}

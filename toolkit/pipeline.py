@@ -104,6 +104,7 @@ class Pipeline:
         self.prepare_digest = config_digest(self.config)
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
         self._plugins = {stage: self._make(stage) for stage in PLUGIN_STAGES}
+        self._partial_refiner = self._make_partial_refiner()
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any] | str | os.PathLike[str], **kwargs: Any) -> "Pipeline":
@@ -113,6 +114,13 @@ class Pipeline:
     def _make(self, stage: str) -> Any:
         name, params = stage_params(self.config, stage)
         return self.registry.create(PLUGIN_STAGES[stage], name, params)
+
+    def _make_partial_refiner(self) -> Any:
+        """Issue 15: the refiner that replaces the default ``fmap`` in partial mode (or None)."""
+        part = self.config["partial"]
+        if not (part["enabled"] and part["refiner"] and self.config["refine"]["use"] == "fmap"):
+            return None
+        return self.registry.create(PLUGIN_STAGES["refine"], part["refiner"], {})
 
     def plugin(self, stage: str) -> Any:
         """The plugin instance that runs ``stage`` (e.g. ``"keypoints"``)."""
@@ -125,6 +133,9 @@ class Pipeline:
         for stage, kind in PLUGIN_STAGES.items():
             info = self.registry.get(kind, self.config[stage]["use"])
             out[f"{stage}:{info.name}"] = f"{info.distribution} {info.version}"
+        if self._partial_refiner is not None:  # issue 15: partial mode's refiner
+            info = self.registry.get(PLUGIN_STAGES["refine"], self._partial_refiner.name)
+            out[f"refine:{info.name}"] = f"{info.distribution} {info.version}"
         return out
 
     # -- preparation ---------------------------------------------------------------------------
@@ -326,6 +337,8 @@ class Pipeline:
             a = self.prepare(source)
         with _timed(timings, "prepare_target"):
             b = self.prepare(target)
+        if self.config["partial"]["enabled"]:  # issue 15: a part in the whole's units (hiercorr.partial_scale)
+            a = self._in_target_units(a, b)
         with _timed(timings, "matching"):
             found = self._plugins["matching"].match(a, b, self._plugins["solver"])
         pairs = found.pairs
@@ -377,11 +390,22 @@ class Pipeline:
         out = Correspondences(pm.pairs[:, 0], pm.pairs[:, 1], level, cost)
         return out, pm.unmatched, pm.reasons
 
+    def _in_target_units(self, a: PreparedShape, b: PreparedShape) -> PreparedShape:
+        """The source expressed in the target's units (:func:`hiercorr.partial_scale.in_target_units`)."""
+        from .partial_scale import area_ratio, in_target_units
+
+        part = self.config["partial"]
+        ratio = area_ratio(a, b, part["area_ratio"])
+        return in_target_units(a, b, ratio, descriptors=part["rescale_descriptors"],
+                               region_variance=getattr(self._plugins["region_descriptor"], "variance", None),
+                               point_variance=getattr(self._plugins["point_descriptor"], "variance", None))
+
     def _refine(self, a: PreparedShape, b: PreparedShape, found: Any) -> "np.ndarray | None":
         """The refiner's working-mesh map, carried to the original meshes (or None)."""
         from .errors import RefinementError
 
-        work = self._plugins["refine"].refine(a, b, found)
+        refiner = self._partial_refiner if self._partial_refiner is not None else self._plugins["refine"]
+        work = refiner.refine(a, b, found)
         if work is None:
             return None
         work = np.asarray(work)

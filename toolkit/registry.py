@@ -47,6 +47,7 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "hiercorr.plugins.matchers",
     "hiercorr.plugins.executors",
     "hiercorr.plugins.refiners",
+    "hiercorr.plugins.partial_refiner",
 )
 """Modules of :mod:`hiercorr.plugins` registered by every manager (unless blocked)."""
 

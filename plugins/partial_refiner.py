@@ -1,0 +1,151 @@
+"""The ``partial_fmap`` refiner: a dense map from a part to a whole (issue 15).
+
+The default ``fmap`` refiner grows a square functional map, which spreads a partial source
+over the whole target, and keeps only the seed pairs its own consensus agrees with; the
+sparse pairs re-read from that dense map then move off the pairs the partial filter had
+verified (measured: docs/paper-reading.md, "Issue 15, partial shapes (fourth session)").
+This refiner fits a *slanted* map (:mod:`hiercorr.partial_fmap`, Rodola et al. 2017), grows
+it by ZoomOut with the source basis at ``area ratio x`` the target's, and pins every seed pair
+(the partial filter has already kept only mutually consistent pairs), so the sparse output is
+the filter's. The pipeline uses it in partial mode (``[partial] refiner``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
+
+from hiercorr.errors import ConfigError, RefinementError
+from hiercorr.fmap import candidate_lists, grid_sample, sampled_pointwise_map
+from hiercorr.hookspecs import hookimpl
+from hiercorr.params import check_bool, check_float, check_int
+from hiercorr.partial_fmap import slanted_landmark_map, slanted_size, slanted_zoomout
+from hiercorr.plugins.refiners import landmark_vertices
+
+if TYPE_CHECKING:
+    from hiercorr.prepared import PreparedShape
+    from hiercorr.results import KeypointMatches
+
+__all__ = ["PartialFunctionalMapRefiner"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PartialFunctionalMapRefiner:
+    """Slanted functional map from a partial source to a whole target, grown by ZoomOut.
+
+    Parameters
+    ----------
+    k_init : int
+        Target basis size of the landmark-fitted map (the source's is ``area ratio`` times).
+    k_final : int
+        Target basis size ZoomOut grows to (clipped to the spectra).
+    step : int
+        Target basis growth per ZoomOut iteration.
+    n_times : int
+        Heat-kernel diffusion times per landmark, geometric from ``time_min`` to ``time_max``.
+    time_min, time_max : float
+        Diffusion times in units of 1 / lambda_k_init of the target.
+    w_lap : float
+        Weight of Laplacian commutativity in the landmark fit.
+    sample : int
+        Evenly spread samples per shape for the ZoomOut iterations.
+    n_cells : int
+        Final extraction: target vertices near the ``n_cells`` samples nearest the best sample.
+    area_ratio : float
+        ``area_source / area_target``; 0 takes it from the shapes' areas in the user's units
+        (``PreparedShape.scale``: both meshes in one unit, as partial functional maps assume),
+        clipped to 1.
+    slant : bool
+        Rectangular map of slope ``area_ratio`` (True) or square (False, the full-shape
+        ZoomOut; the ablation).
+    pin_landmarks : bool
+        Send every seed pair's source keypoint to its own target keypoint.
+    """
+
+    name: ClassVar[str] = "partial_fmap"
+    k_init: int = 15
+    k_final: int = 80
+    step: int = 5
+    n_times: int = 3
+    time_min: float = 1.0
+    time_max: float = 16.0
+    w_lap: float = 1.0
+    sample: int = 2000
+    n_cells: int = 16
+    area_ratio: float = 0.0
+    slant: bool = True
+    pin_landmarks: bool = True
+
+    def __post_init__(self) -> None:
+        owner = f"refiner {self.name!r}"
+        check_int(owner, "k_init", self.k_init, low=2)
+        check_int(owner, "k_final", self.k_final, low=2)
+        check_int(owner, "step", self.step, low=1)
+        check_int(owner, "n_times", self.n_times, low=1)
+        check_float(owner, "time_min", self.time_min, low=0.0, closed="neither")
+        check_float(owner, "time_max", self.time_max, low=0.0, closed="neither")
+        check_float(owner, "w_lap", self.w_lap, low=0.0)
+        check_int(owner, "sample", self.sample, low=10)
+        check_int(owner, "n_cells", self.n_cells, low=1)
+        check_float(owner, "area_ratio", self.area_ratio, low=0.0, high=1.0)
+        check_bool(owner, "slant", self.slant)
+        check_bool(owner, "pin_landmarks", self.pin_landmarks)
+        if self.k_final < self.k_init:
+            raise ConfigError(f"{owner}: k_final must be >= k_init ({self.k_init}), got {self.k_final}")
+        if self.time_max < self.time_min:
+            raise ConfigError(f"{owner}: time_max must be >= time_min ({self.time_min}), got {self.time_max}")
+
+    def ratio(self, source: "PreparedShape", target: "PreparedShape") -> float:
+        """The area ratio used: ``area_ratio``, or from the shapes' scales when 0 (<= 1)."""
+        if not self.slant:
+            return 1.0
+        if self.area_ratio > 0:
+            return float(self.area_ratio)
+        return float(min((source.scale / target.scale) ** 2, 1.0))
+
+    def refine(self, source: "PreparedShape", target: "PreparedShape",
+               matches: "KeypointMatches") -> NDArray[np.int64]:
+        """Return ``(n_source_working,) int64``: a target working-mesh vertex per source vertex.
+
+        Raises
+        ------
+        RefinementError
+            With no matched pair to seed from, or spectra too small.
+        """
+        pa, pb = landmark_vertices(source, target, matches)
+        if pa.size == 0:
+            raise RefinementError("the partial_fmap refiner needs at least one matched pair as a seed, got none")
+        sa, sb = source.spectrum, target.spectrum
+        if min(sa.k, sb.k) < 2:
+            raise RefinementError(f"the partial_fmap refiner needs spectra of >= 2 eigenpairs, got {sa.k} and {sb.k}")
+        f = self.ratio(source, target)
+        kb0, kbf = min(self.k_init, sb.k), min(self.k_final, sb.k)
+        ka0 = slanted_size(kb0, f, sa.k)
+        phi_a, phi_b = sa.eigenvectors, sb.eigenvectors
+        times = np.geomspace(self.time_min, self.time_max, self.n_times) / max(float(sb.eigenvalues[kb0 - 1]), 1e-12)
+        with threadpool_limits(1):  # one BLAS thread: the same answer on any machine load
+            c = slanted_landmark_map(sa.eigenvalues[:ka0], phi_a[pa, :ka0], sb.eigenvalues[:kb0], phi_b[pb, :kb0],
+                                     ratio=f, times=times, w_lap=self.w_lap)
+            samp_a = grid_sample(source.mesh.vertices, self.sample)
+            samp_b = grid_sample(target.mesh.vertices, self.sample)
+            c = slanted_zoomout(c, phi_a[samp_a], phi_b[samp_b], ratio=f, kb_final=kbf, step=self.step)
+            cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
+            out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, adjoint=True)
+        log.info("partial_fmap refiner: %d x %d map (area ratio %.3f), %d seed pairs", c.shape[0], c.shape[1], f, pa.size)
+        if self.pin_landmarks:
+            out[pa] = pb
+        return out
+
+
+@hookimpl
+def hiercorr_register_refiners(register: Callable[[type], None]) -> None:
+    """Register the partial-shape refiner."""
+    register(PartialFunctionalMapRefiner)

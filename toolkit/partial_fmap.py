@@ -1,0 +1,122 @@
+"""Functional maps from a part to a whole: the slanted map (Rodola et al. 2017), pure numerics.
+
+When the source is a part of the target keeping a share ``f = area_a / area_b`` of its area
+(both in one unit), Weyl's law (``lambda_i ~ 4 pi i / area``) says the first ``kb`` target
+eigenfunctions span the frequencies of only the first ``ka ~ f kb`` source ones: the
+functional map ``C`` (``ka x kb``, pulling target functions back to the source,
+``Phi_a C ~ Pi_T Phi_b``) is *slanted*, its non-zero band running from ``(0, 0)`` to
+``(f kb, kb)``, of rank about ``f kb`` (Rodola et al., "Partial functional correspondence",
+2017, Sec. 4). A square ``k x k`` map, as ZoomOut grows it for whole shapes, forces ``k``
+source functions onto ``k`` target ones and so spreads the part over the whole target.
+
+Here the map stays rectangular: the landmark fit and every ZoomOut step use ``kb`` target and
+``ka = round(f kb)`` source eigenfunctions (:func:`slanted_size`); diffusion times and
+eigenvalues of the source are carried to the target's unit-area units (the pipeline scales
+each working mesh to unit area, so a part's eigenvalues are ``f`` times the whole's at one
+physical frequency). Points are read in the adjoint form of :mod:`hiercorr.fmap`: a target
+vertex on the missing part has ``C phi_b`` near zero (its functions pull back to almost
+nothing on the part), so it is not a near neighbour of any source row.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import FunctionalMapError
+from .fmap import fit_functional_map, functional_map_from_pointwise, landmark_coefficients, pointwise_map
+
+__all__ = ["slanted_size", "slanted_landmark_map", "slanted_zoomout"]
+
+log = logging.getLogger(__name__)
+
+
+def slanted_size(kb: int, ratio: float, ka_max: int) -> int:
+    """Source basis size for ``kb`` target functions: ``round(ratio kb)``, in [2, ka_max].
+
+    Parameters
+    ----------
+    kb : int
+        Target basis size.
+    ratio : float
+        ``area_a / area_b`` in (0, 1].
+    ka_max : int
+        Eigenpairs available on the source.
+
+    Returns
+    -------
+    int
+    """
+    if not 0.0 < ratio <= 1.0:
+        raise FunctionalMapError(f"the area ratio must be in (0, 1], got {ratio!r}")
+    return int(min(max(2, round(ratio * kb)), ka_max))
+
+
+def slanted_landmark_map(eval_a: NDArray[np.float64], rows_a: NDArray[np.float64],
+                         eval_b: NDArray[np.float64], rows_b: NDArray[np.float64], *, ratio: float,
+                         times: NDArray[np.float64], w_lap: float) -> NDArray[np.float64]:
+    """A ``ka x kb`` functional map fitted to landmark heat kernels (ka, kb from the inputs).
+
+    Parameters
+    ----------
+    eval_a : (ka,) float64
+        Source eigenvalues (unit-area units of the source).
+    rows_a : (p, ka) float64
+        Source basis at the p source landmarks.
+    eval_b : (kb,) float64
+    rows_b : (p, kb) float64
+        Target basis at the corresponding target landmarks.
+    ratio : float
+        ``area_a / area_b``: source times are ``times / ratio``, source eigenvalues are
+        divided by ``ratio`` for Laplacian commutativity (the target's units).
+    times : (t,) float64
+        Diffusion times in the target's units.
+    w_lap : float
+        Weight of Laplacian commutativity (:func:`hiercorr.fmap.fit_functional_map`).
+
+    Returns
+    -------
+    (ka, kb) float64
+    """
+    if rows_a.shape[0] != rows_b.shape[0] or rows_a.shape[0] == 0:
+        raise FunctionalMapError(f"landmark rows must pair up and be non-empty, got {rows_a.shape} and {rows_b.shape}")
+    lam_a = np.asarray(eval_a, dtype=np.float64) / ratio
+    t = np.asarray(times, dtype=np.float64)
+    desc_a = landmark_coefficients(lam_a, rows_a, t)   # exp(-t (lam_a / f)) = exp(-(t / f) lam_a)
+    desc_b = landmark_coefficients(eval_b, rows_b, t)
+    return fit_functional_map(desc_a, desc_b, lam_a, eval_b, w_lap)
+
+
+def slanted_zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64], *,
+                    ratio: float, kb_final: int, step: int) -> NDArray[np.float64]:
+    """ZoomOut with a slanted map: ``kb`` grows by ``step`` to ``kb_final``, ``ka`` follows as
+    :func:`slanted_size`.
+
+    Parameters
+    ----------
+    fmap : (ka0, kb0) float64
+    phi_a : (sa, >=ka_final) float64
+        Source basis at the source samples.
+    phi_b : (sb, >=kb_final) float64
+        Target basis at the target samples.
+    ratio : float
+    kb_final : int
+    step : int
+
+    Returns
+    -------
+    (ka_final, kb_final) float64
+    """
+    c = np.asarray(fmap, dtype=np.float64)
+    if kb_final > phi_b.shape[1]:
+        raise FunctionalMapError(f"kb_final={kb_final} exceeds the target basis ({phi_b.shape[1]} columns)")
+    kb = c.shape[1]
+    while kb < kb_final:
+        kb = min(kb + max(int(step), 1), kb_final)
+        ka = slanted_size(kb, ratio, phi_a.shape[1])
+        t = pointwise_map(c, phi_a, phi_b, adjoint=True)
+        c = functional_map_from_pointwise(phi_a[:, :ka], phi_b[t, :kb])
+    log.debug("slanted ZoomOut: %d x %d (area ratio %.3f)", c.shape[0], c.shape[1], ratio)
+    return c
