@@ -25,14 +25,14 @@ from hiercorr.errors import ConfigError, RefinementError
 from hiercorr.fmap import candidate_lists, grid_sample, sampled_pointwise_map
 from hiercorr.hookspecs import hookimpl
 from hiercorr.params import check_bool, check_float, check_int
-from hiercorr.partial_fmap import slanted_landmark_map, slanted_size, slanted_zoomout
+from hiercorr.partial_fmap import landmark_distance_map, slanted_landmark_map, slanted_size, slanted_zoomout
 from hiercorr.plugins.refiners import landmark_vertices
 
 if TYPE_CHECKING:
     from hiercorr.prepared import PreparedShape
     from hiercorr.results import KeypointMatches
 
-__all__ = ["PartialFunctionalMapRefiner"]
+__all__ = ["PartialFunctionalMapRefiner", "LandmarkDistanceRefiner"]
 
 log = logging.getLogger(__name__)
 
@@ -64,8 +64,9 @@ class PartialFunctionalMapRefiner:
         (``PreparedShape.scale``: both meshes in one unit, as partial functional maps assume),
         clipped to 1.
     slant : bool
-        Rectangular map of slope ``area_ratio`` (True) or square (False, the full-shape
-        ZoomOut; the ablation).
+        Source basis ``area_ratio`` times the target's (True, the slope of Rodola et al.'s
+        slanted map) or as large (False). Either way the source's diffusion times and
+        eigenvalues are carried to the target's units with the area ratio.
     pin_landmarks : bool
         Send every seed pair's source keypoint to its own target keypoint.
     """
@@ -105,8 +106,6 @@ class PartialFunctionalMapRefiner:
 
     def ratio(self, source: "PreparedShape", target: "PreparedShape") -> float:
         """The area ratio used: ``area_ratio``, or from the shapes' scales when 0 (<= 1)."""
-        if not self.slant:
-            return 1.0
         if self.area_ratio > 0:
             return float(self.area_ratio)
         return float(min((source.scale / target.scale) ** 2, 1.0))
@@ -127,8 +126,9 @@ class PartialFunctionalMapRefiner:
         if min(sa.k, sb.k) < 2:
             raise RefinementError(f"the partial_fmap refiner needs spectra of >= 2 eigenpairs, got {sa.k} and {sb.k}")
         f = self.ratio(source, target)
+        slope = f if self.slant else 1.0  # the source basis per target function
         kb0, kbf = min(self.k_init, sb.k), min(self.k_final, sb.k)
-        ka0 = slanted_size(kb0, f, sa.k)
+        ka0 = slanted_size(kb0, slope, sa.k)
         phi_a, phi_b = sa.eigenvectors, sb.eigenvectors
         times = np.geomspace(self.time_min, self.time_max, self.n_times) / max(float(sb.eigenvalues[kb0 - 1]), 1e-12)
         with threadpool_limits(1):  # one BLAS thread: the same answer on any machine load
@@ -136,7 +136,7 @@ class PartialFunctionalMapRefiner:
                                      ratio=f, times=times, w_lap=self.w_lap)
             samp_a = grid_sample(source.mesh.vertices, self.sample)
             samp_b = grid_sample(target.mesh.vertices, self.sample)
-            c = slanted_zoomout(c, phi_a[samp_a], phi_b[samp_b], ratio=f, kb_final=kbf, step=self.step)
+            c = slanted_zoomout(c, phi_a[samp_a], phi_b[samp_b], ratio=slope, kb_final=kbf, step=self.step)
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
             out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, adjoint=True)
         log.info("partial_fmap refiner: %d x %d map (area ratio %.3f), %d seed pairs", c.shape[0], c.shape[1], f, pa.size)
@@ -145,7 +145,81 @@ class PartialFunctionalMapRefiner:
         return out
 
 
+def _area_ratio(source: "PreparedShape", target: "PreparedShape", given: float) -> float:
+    if given > 0:
+        return float(given)
+    return float(min((source.scale / target.scale) ** 2, 1.0))
+
+
+GEODESIC_SOLVERS: tuple[str, ...] = ("heat", "dijkstra", "fast_marching")
+"""Geodesic solvers the ``partial_geodesic`` refiner may use (the built-in geodesic plugins)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class LandmarkDistanceRefiner:
+    """Dense map by distances to the seed landmarks (:func:`hiercorr.partial_fmap.landmark_distance_map`).
+
+    Each source vertex goes to the target vertex whose geodesic distances to the seed's target
+    keypoints best match (L2) its own distances to the seed's source keypoints, carried to the
+    target's units with the area ratio. Every seed pair is pinned.
+
+    Parameters
+    ----------
+    geodesics : str
+        Built-in geodesic solver (:data:`GEODESIC_SOLVERS`), run from the seed keypoints on
+        both working meshes.
+    area_ratio : float
+        ``area_source / area_target``; 0 takes it from the shapes' areas in the user's units
+        (as ``partial_fmap``), clipped to 1.
+    pin_landmarks : bool
+        Send every seed pair's source keypoint to its own target keypoint.
+    """
+
+    name: ClassVar[str] = "partial_geodesic"
+    geodesics: str = "heat"
+    area_ratio: float = 0.0
+    pin_landmarks: bool = True
+
+    def __post_init__(self) -> None:
+        owner = f"refiner {self.name!r}"
+        if self.geodesics not in GEODESIC_SOLVERS:
+            raise ConfigError(f"{owner}: geodesics must be one of {GEODESIC_SOLVERS}, got {self.geodesics!r}")
+        check_float(owner, "area_ratio", self.area_ratio, low=0.0, high=1.0)
+        check_bool(owner, "pin_landmarks", self.pin_landmarks)
+
+    def refine(self, source: "PreparedShape", target: "PreparedShape",
+               matches: "KeypointMatches") -> NDArray[np.int64]:
+        """Return ``(n_source_working,) int64``: a target working-mesh vertex per source vertex.
+
+        Raises
+        ------
+        RefinementError
+            With no matched pair to seed from, or distances that are not finite.
+        """
+        from hiercorr.errors import FunctionalMapError
+        from hiercorr.plugins.geodesics import DijkstraGeodesics, FastMarchingGeodesics, HeatGeodesics
+
+        pa, pb = landmark_vertices(source, target, matches)
+        if pa.size == 0:
+            raise RefinementError("the partial_geodesic refiner needs at least one matched pair as a seed, got none")
+        solver = {"heat": HeatGeodesics, "dijkstra": DijkstraGeodesics,
+                  "fast_marching": FastMarchingGeodesics}[self.geodesics]()
+        f = _area_ratio(source, target, self.area_ratio)
+        with threadpool_limits(1):
+            da = np.asarray(solver.distances(source.mesh, pa), dtype=np.float64) * np.sqrt(f)
+            db = np.asarray(solver.distances(target.mesh, pb), dtype=np.float64)
+            try:
+                out = landmark_distance_map(da, db)
+            except FunctionalMapError as exc:
+                raise RefinementError(f"partial_geodesic refiner: {exc}") from None
+        log.info("partial_geodesic refiner: %d landmarks (area ratio %.3f)", pa.size, f)
+        if self.pin_landmarks:
+            out[pa] = pb
+        return out
+
+
 @hookimpl
 def hiercorr_register_refiners(register: Callable[[type], None]) -> None:
-    """Register the partial-shape refiner."""
+    """Register the partial-shape refiners."""
     register(PartialFunctionalMapRefiner)
+    register(LandmarkDistanceRefiner)

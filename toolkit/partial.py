@@ -373,7 +373,7 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
 PARTIAL_DEFAULTS: dict[str, object] = {
     "enabled": False, "sharpness": 2.0, "tolerance": 0.03, "grow": True,
     "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "border_radius": 0.05, "min_trust": 0.5,
-    "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_fmap",
+    "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic",
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
 ``sharpness`` of the consistency game per median keypoint distance; ``tolerance``, the largest

@@ -16,6 +16,13 @@ each working mesh to unit area, so a part's eigenvalues are ``f`` times the whol
 physical frequency). Points are read in the adjoint form of :mod:`hiercorr.fmap`: a target
 vertex on the missing part has ``C phi_b`` near zero (its functions pull back to almost
 nothing on the part), so it is not a near neighbour of any source row.
+
+:func:`landmark_distance_map` is the alternative the measurements chose for partial mode
+(docs/paper-reading.md, "Issue 15, partial shapes (fourth session)"): each source vertex goes
+to the target vertex whose distances to the seed's target landmarks best match its own
+distances to the source landmarks. A part keeps the distances of the whole wherever shortest
+paths do not cross the missing region, so the map cannot wander onto the missing part the way
+a spectral map (whose basis a cut changes globally) does.
 """
 
 from __future__ import annotations
@@ -26,9 +33,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import FunctionalMapError
-from .fmap import fit_functional_map, functional_map_from_pointwise, landmark_coefficients, pointwise_map
+from .fmap import fit_functional_map, functional_map_from_pointwise, landmark_coefficients, nearest_rows, pointwise_map
 
-__all__ = ["slanted_size", "slanted_landmark_map", "slanted_zoomout"]
+__all__ = ["slanted_size", "slanted_landmark_map", "slanted_zoomout", "landmark_distance_map"]
 
 log = logging.getLogger(__name__)
 
@@ -120,3 +127,32 @@ def slanted_zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b
         c = functional_map_from_pointwise(phi_a[:, :ka], phi_b[t, :kb])
     log.debug("slanted ZoomOut: %d x %d (area ratio %.3f)", c.shape[0], c.shape[1], ratio)
     return c
+
+
+def landmark_distance_map(dist_a: NDArray[np.float64], dist_b: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Each source vertex to the target vertex of the nearest landmark-distance profile (L2).
+
+    Parameters
+    ----------
+    dist_a : (m, na) float64
+        Distances from the m source landmarks to every source vertex, in the target's units.
+    dist_b : (m, nb) float64
+        Distances from the m corresponding target landmarks to every target vertex.
+
+    Returns
+    -------
+    (na,) int64
+        Target vertices.
+
+    Raises
+    ------
+    FunctionalMapError
+        If the landmark counts differ, there are none, or a distance is not finite.
+    """
+    a = np.asarray(dist_a, dtype=np.float64)
+    b = np.asarray(dist_b, dtype=np.float64)
+    if a.ndim != 2 or b.ndim != 2 or a.shape[0] != b.shape[0] or a.shape[0] == 0:
+        raise FunctionalMapError(f"landmark distances must be (m, na) and (m, nb) with m >= 1, got {a.shape} and {b.shape}")
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise FunctionalMapError("landmark distances must be finite (is each mesh connected?)")
+    return nearest_rows(a.T.astype(np.float32), b.T.astype(np.float32))

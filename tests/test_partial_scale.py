@@ -1,0 +1,202 @@
+"""Issue 15, fourth session: a part in the whole's units, slanted functional maps, the
+partial_fmap refiner and its wiring in partial mode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from hiercorr import ConfigError, Mesh, Pipeline
+from hiercorr.errors import FunctionalMapError, PartialMatchingError, RefinementError
+from hiercorr.fmap import pointwise_map
+from hiercorr.partial_fmap import landmark_distance_map, slanted_landmark_map, slanted_size, slanted_zoomout
+from hiercorr.partial_scale import area_ratio, in_target_units, rescaled_descriptors
+from hiercorr.plugins.partial_refiner import LandmarkDistanceRefiner, PartialFunctionalMapRefiner
+from hiercorr.plugins.spectral_descriptors import wave_kernel_signature
+from hiercorr.results import Correspondences, KeypointMatches
+from hiercorr.spectral import eigenpairs
+
+CFG = {"keypoints": {"n_points": 40}, "solver": {"use": "lap"}}
+
+
+@pytest.fixture(scope="module")
+def cut_pair() -> tuple[Mesh, Mesh, np.ndarray, np.ndarray]:
+    """The demo figure and the same figure with 25% of its area cut away by a plane
+    (source vertex i is target vertex truth[i]; the figure's mirror map); one unit on both."""
+    from hiercorr.bench.demo import demo_pair
+    from hiercorr.bench.perturb import perturb
+
+    demo = demo_pair(resolution=3000)
+    part = perturb(demo.target, "partial", 3, seed=1)
+    return part.mesh, demo.target, np.asarray(part.ground_truth, dtype=np.int64), demo.symmetry
+
+
+@pytest.fixture(scope="module")
+def prepared(cut_pair: tuple[Mesh, Mesh, np.ndarray]) -> tuple[object, object]:
+    pipe = Pipeline(CFG)
+    return pipe.prepare(cut_pair[0]), pipe.prepare(cut_pair[1])
+
+
+def test_area_ratio_from_units(prepared: tuple, cut_pair: tuple) -> None:
+    a, b = prepared
+    f = area_ratio(a, b, "units")
+    assert f == pytest.approx(cut_pair[0].area / cut_pair[1].area, rel=0.02)
+    assert 0.6 < f < 0.85
+    assert area_ratio(a, b, "none") == 1.0
+    assert area_ratio(b, a, "units") == 1.0          # a larger source is not shrunk
+    with pytest.raises(PartialMatchingError):
+        area_ratio(a, b, "guess")
+
+
+def test_in_target_units_scales_distances_areas_and_keeps_the_rest(prepared: tuple) -> None:
+    a, b = prepared
+    f = area_ratio(a, b, "units")
+    r = in_target_units(a, b, f, point_variance=6.0)
+    np.testing.assert_allclose(r.geodesics, a.geodesics * np.sqrt(f))
+    for old, new in zip(a.tree, r.tree):
+        assert new.area == pytest.approx(old.area * f)
+        np.testing.assert_allclose(new.child_distances, old.child_distances * np.sqrt(f))
+        np.testing.assert_array_equal(new.keypoints, old.keypoints)
+        np.testing.assert_allclose(new.descriptor, r.region_descriptors.values[old.keypoints].mean(axis=0))
+    assert r.mesh is a.mesh and r.spectrum is a.spectrum and r.keypoints is a.keypoints
+    np.testing.assert_array_equal(r.point_descriptors.scales, b.point_descriptors.scales)
+    assert in_target_units(a, b, 1.0) is a
+    for bad in (0.0, 1.5):
+        with pytest.raises(PartialMatchingError):
+            in_target_units(a, b, bad)
+
+
+def test_rescaled_wks_is_the_wks_of_the_spectrum_in_target_units(prepared: tuple) -> None:
+    a, b = prepared
+    lam, phi, pts = a.spectrum.eigenvalues, a.spectrum.eigenvectors, a.keypoints.indices
+    ref = b.point_descriptors
+    out = rescaled_descriptors(a.point_descriptors, ref, lam, phi, pts, 0.7, variance=6.0)
+    keep = lam > 1e-9 * lam.max()
+    sigma = 6.0 * (ref.scales[1] - ref.scales[0])
+    direct = wave_kernel_signature(lam[keep] / 0.7, phi[pts][:, keep], ref.scales, sigma)
+    np.testing.assert_allclose(out.values, direct, rtol=1e-10, atol=1e-12)
+    with pytest.raises(PartialMatchingError):
+        rescaled_descriptors(a.point_descriptors, ref, lam, phi, pts, 0.7)   # WKS needs its width
+
+
+def test_rescaled_descriptors_are_closer_to_the_whole(prepared: tuple, cut_pair: tuple) -> None:
+    """At the part's keypoints, the descriptors in target units resemble the whole's at the
+    same points better than the part's own unit-area descriptors do."""
+    a, b = prepared
+    truth = cut_pair[2]
+    f = area_ratio(a, b, "units")
+    r = in_target_units(a, b, f, point_variance=6.0)
+    true_b = truth[a.to_original[a.keypoints.indices]]                 # original whole vertex
+    work_b = b.from_original[true_b]
+    from hiercorr.plugins.spectral_descriptors import WaveKernelSignature
+
+    wks_b = WaveKernelSignature().compute(b.spectrum, work_b).values
+    before = np.linalg.norm(a.point_descriptors.values - wks_b, axis=1)
+    after = np.linalg.norm(r.point_descriptors.values - wks_b, axis=1)
+    assert np.median(after) < 0.8 * np.median(before)
+
+
+def test_slanted_sizes_and_zoomout_shape() -> None:
+    assert slanted_size(40, 0.5, 100) == 20 and slanted_size(3, 0.1, 100) == 2 and slanted_size(40, 1.0, 30) == 30
+    with pytest.raises(FunctionalMapError):
+        slanted_size(10, 0.0, 10)
+    rng = np.random.default_rng(0)
+    pa, pb = rng.normal(size=(50, 30)), rng.normal(size=(60, 30))
+    c = slanted_zoomout(np.eye(5, 10), pa, pb, ratio=0.5, kb_final=30, step=5)
+    assert c.shape == (15, 30)
+    with pytest.raises(FunctionalMapError):
+        slanted_zoomout(np.eye(5, 10), pa, pb, ratio=0.5, kb_final=31, step=5)
+
+
+def _dense_error(cut_pair: tuple, slant: bool) -> tuple[float, float]:
+    """Median 3-D error (per sqrt(area)) of the slanted or square map from 40 true landmarks,
+    and the share of source vertices sent more than 0.1 sqrt(area) from every true image."""
+    part, whole, truth, _ = cut_pair
+    scale = np.sqrt(whole.area)
+    va, vb = part.vertices / scale, whole.vertices / scale
+    sa = eigenpairs(va, part.faces, 60)
+    sb = eigenpairs(vb, whole.faces, 60)
+    f = part.area / whole.area if slant else 1.0
+    land = np.random.default_rng(0).choice(part.n_vertices, 40, replace=False)
+    kb0, ka0 = 15, slanted_size(15, f, 60)
+    times = np.geomspace(1, 16, 3) / sb.eigenvalues[kb0 - 1]
+    # the part at unit area, as the pipeline sees it: eigenvalues times area_a (= f here)
+    lam_a = sa.eigenvalues * (part.area / scale ** 2)
+    phi_a = sa.eigenvectors / np.sqrt(part.area / scale ** 2)
+    c = slanted_landmark_map(lam_a[:ka0], phi_a[land, :ka0], sb.eigenvalues[:kb0], sb.eigenvectors[truth[land], :kb0],
+                             ratio=f, times=times, w_lap=1.0)
+    c = slanted_zoomout(c, phi_a, sb.eigenvectors, ratio=f, kb_final=50, step=5)
+    img = pointwise_map(c, phi_a, sb.eigenvectors)
+    err = np.linalg.norm(vb[img] - vb[truth], axis=1)
+    far = cKDTree(vb[truth]).query(vb[img])[0] > 0.1
+    return float(np.median(err)), float(np.mean(far))
+
+
+def test_slanted_and_square_maps_stay_on_the_part(cut_pair: tuple) -> None:
+    for slant in (True, False):
+        median, off = _dense_error(cut_pair, slant=slant)
+        assert median < 0.035 and off < 0.03
+
+
+def test_landmark_distance_map_recovers_a_cut(cut_pair: tuple) -> None:
+    from hiercorr.plugins.geodesics import HeatGeodesics
+
+    part, whole, truth, _ = cut_pair
+    land = np.random.default_rng(1).choice(part.n_vertices, 30, replace=False)
+    da, db = HeatGeodesics().distances(part, land), HeatGeodesics().distances(whole, truth[land])
+    img = landmark_distance_map(da, db)
+    err = np.linalg.norm(whole.vertices[img] - whole.vertices[truth], axis=1) / np.sqrt(whole.area)
+    assert np.median(err) < 0.01 and np.mean(err > 0.1) < 0.01
+    with pytest.raises(FunctionalMapError):
+        landmark_distance_map(da, db[:-1])
+    with pytest.raises(FunctionalMapError):
+        landmark_distance_map(np.full_like(da, np.inf), db)
+
+
+def test_refiner_pins_seeds_and_validates(prepared: tuple) -> None:
+    a, b = prepared
+    k = min(len(a.keypoints), len(b.keypoints), 12)
+    found = KeypointMatches(pairs=Correspondences(np.arange(k), np.arange(k), np.zeros(k, np.int64), np.zeros(k)))
+    ref = PartialFunctionalMapRefiner(k_final=30, sample=500)
+    out = ref.refine(a, b, found)
+    assert out.shape == (a.mesh.n_vertices,) and out.dtype == np.int64
+    np.testing.assert_array_equal(out[a.keypoints.indices[:k]], b.keypoints.indices[:k])
+    assert ref.ratio(a, b) == pytest.approx(area_ratio(a, b, "units"))
+    assert PartialFunctionalMapRefiner(area_ratio=0.5).ratio(a, b) == 0.5
+    for bad in ({"area_ratio": 1.5}, {"k_init": 30, "k_final": 20}, {"slant": "yes"}):
+        with pytest.raises(ConfigError):
+            PartialFunctionalMapRefiner(**bad)
+    geo = LandmarkDistanceRefiner(geodesics="dijkstra")
+    out = geo.refine(a, b, found)
+    assert out.shape == (a.mesh.n_vertices,) and out.dtype.kind == "i"
+    np.testing.assert_array_equal(out[a.keypoints.indices[:k]], b.keypoints.indices[:k])
+    for bad in ({"geodesics": "euclid"}, {"area_ratio": -1.0}):
+        with pytest.raises(ConfigError):
+            LandmarkDistanceRefiner(**bad)
+    with pytest.raises(RefinementError):
+        geo.refine(a, b, KeypointMatches(pairs=Correspondences(np.zeros(0, np.int64), np.zeros(0, np.int64),
+                                                               np.zeros(0, np.int64), np.zeros(0))))
+
+
+def test_partial_mode_uses_the_partial_refiner_only_in_place_of_fmap() -> None:
+    on = Pipeline({"partial": {"enabled": True}})
+    assert "refine:partial_geodesic" in on.plugin_versions and on._partial_refiner is not None
+    assert Pipeline({"partial": {"enabled": True, "refiner": ""}})._partial_refiner is None
+    assert Pipeline({"partial": {"enabled": True}, "refine": {"use": "none"}})._partial_refiner is None
+    assert Pipeline()._partial_refiner is None and "refine:partial_geodesic" not in Pipeline().plugin_versions
+    for bad in ({"area_ratio": "guess"}, {"rescale_descriptors": 1}, {"refiner": 3}, {"refiner": "nonesuch"}):
+        with pytest.raises(ConfigError):
+            Pipeline({"partial": {"enabled": True, **bad}})
+
+
+def test_partial_pipeline_on_a_cut_shape(cut_pair: tuple) -> None:
+    part, whole, truth, sym = cut_pair
+    res = Pipeline({**CFG, "partial": {"enabled": True}}).match(part, whole)
+    assert res.dense is not None and len(res) >= 4
+    # the sparse pairs are the filter's pairs: pinned in the dense map
+    np.testing.assert_array_equal(res.dense[res.correspondences.source], res.correspondences.target)
+    tgt = whole.vertices[res.correspondences.target]
+    err = min(np.median(np.linalg.norm(tgt - whole.vertices[m[res.correspondences.source]], axis=1))
+              for m in (truth, sym[truth]))            # the figure is mirror-symmetric
+    assert err / np.sqrt(whole.area) < 0.05
