@@ -51,8 +51,10 @@ class PartialFunctionalMapRefiner:
         Target basis growth per ZoomOut iteration.
     n_times : int
         Heat-kernel diffusion times per landmark, geometric from ``time_min`` to ``time_max``.
-    time_min, time_max : float
-        Diffusion times in units of 1 / lambda_k_init of the target.
+    time_min : float
+        Smallest diffusion time, in units of 1 / lambda_k_init of the target.
+    time_max : float
+        Largest diffusion time, in the same unit.
     w_lap : float
         Weight of Laplacian commutativity in the landmark fit.
     sample : int
@@ -65,7 +67,8 @@ class PartialFunctionalMapRefiner:
         clipped to 1.
     slant : bool
         Source basis ``area_ratio`` times the target's (True, the slope of Rodola et al.'s
-        slanted map) or as large (False). Either way the source's diffusion times and
+        slanted map) or as large (False, measured better on 3 of 4 wolf pairs and on the cut
+        demo figure: docs/paper-reading.md, "Issue 15, partial shapes (fourth session)"). Either way the source's diffusion times and
         eigenvalues are carried to the target's units with the area ratio.
     pin_landmarks : bool
         Send every seed pair's source keypoint to its own target keypoint.
@@ -82,7 +85,7 @@ class PartialFunctionalMapRefiner:
     sample: int = 2000
     n_cells: int = 16
     area_ratio: float = 0.0
-    slant: bool = True
+    slant: bool = False
     pin_landmarks: bool = True
 
     def __post_init__(self) -> None:
