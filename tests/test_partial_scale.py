@@ -11,7 +11,7 @@ from hiercorr import ConfigError, Mesh, Pipeline
 from hiercorr.errors import FunctionalMapError, PartialMatchingError, RefinementError
 from hiercorr.fmap import pointwise_map
 from hiercorr.partial_fmap import landmark_distance_map, slanted_landmark_map, slanted_size, slanted_zoomout
-from hiercorr.partial_scale import area_ratio, in_target_units, rescaled_descriptors
+from hiercorr.partial_scale import area_ratio, has_boundary, in_target_units, rescaled_descriptors
 from hiercorr.plugins.partial_refiner import LandmarkDistanceRefiner, PartialFunctionalMapRefiner
 from hiercorr.plugins.spectral_descriptors import wave_kernel_signature
 from hiercorr.results import Correspondences, KeypointMatches
@@ -44,7 +44,11 @@ def test_area_ratio_from_units(prepared: tuple, cut_pair: tuple) -> None:
     assert f == pytest.approx(cut_pair[0].area / cut_pair[1].area, rel=0.02)
     assert 0.6 < f < 0.85
     assert area_ratio(a, b, "none") == 1.0
-    assert area_ratio(b, a, "units") == 1.0          # a larger source is not shrunk
+    assert area_ratio(b, a, "units_always") == 1.0   # a larger source is not shrunk
+    assert has_boundary(a.mesh) and not has_boundary(b.mesh)
+    small = Pipeline(CFG).prepare(Mesh(cut_pair[1].vertices * 0.5, cut_pair[1].faces))
+    assert area_ratio(small, b, "units") == 1.0      # closed: a whole shape in other units
+    assert area_ratio(small, b, "units_always") == pytest.approx(0.25)
     with pytest.raises(PartialMatchingError):
         area_ratio(a, b, "guess")
 

@@ -26,19 +26,31 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import PartialMatchingError
+from .mesh import Mesh
 from .prepared import PreparedShape
 from .results import Descriptors
 from .tree import DecompositionTree
 
-__all__ = ["AREA_RATIO_SOURCES", "area_ratio", "rescaled_descriptors", "in_target_units"]
+__all__ = ["AREA_RATIO_SOURCES", "has_boundary", "area_ratio", "rescaled_descriptors", "in_target_units"]
 
 log = logging.getLogger(__name__)
 
-AREA_RATIO_SOURCES: tuple[str, ...] = ("units", "none")
+AREA_RATIO_SOURCES: tuple[str, ...] = ("units", "units_always", "none")
 """How the share of the target's area kept by the source is found: ``units``, from the two
 shapes' areas in the user's units (``PreparedShape.scale``), which assumes both meshes are in
-one unit, as partial functional maps do (Rodola et al. 2017); ``none``, 1 (the third session's
-partial mode: both shapes at unit area, the filter estimating a relative scale)."""
+one unit, as partial functional maps do (Rodola et al. 2017), applied only when the source's
+working mesh has a boundary (a cut, a view, a hole: a closed source is taken as whole, so that
+closed shapes in other units, or glued contacts, are not rescaled); ``units_always``, the same
+for any source; ``none``, 1 (the third session's partial mode: both shapes at unit area, the
+filter estimating a relative scale)."""
+
+
+def has_boundary(mesh: Mesh) -> bool:
+    """True when some edge of ``mesh`` belongs to a single face."""
+    f = mesh.faces
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, count = np.unique(edges, axis=0, return_counts=True)
+    return bool((count == 1).any())
 
 
 def area_ratio(source: PreparedShape, target: PreparedShape, how: str) -> float:
@@ -61,10 +73,13 @@ def area_ratio(source: PreparedShape, target: PreparedShape, how: str) -> float:
     """
     if how == "none":
         return 1.0
-    if how != "units":
+    if how not in ("units", "units_always"):
         raise PartialMatchingError(f"area_ratio must be one of {AREA_RATIO_SOURCES}, got {how!r}")
     if not (source.scale > 0 and target.scale > 0):
         raise PartialMatchingError(f"shape scales must be positive, got {source.scale!r} and {target.scale!r}")
+    if how == "units" and not has_boundary(source.mesh):
+        log.info("partial: the source is closed; taken as a whole shape (area ratio 1)")
+        return 1.0
     f = (source.scale / target.scale) ** 2
     if f > 1.0:
         log.info("partial: the source is larger than the target (area ratio %.3f); no rescaling", f)
