@@ -204,3 +204,23 @@ def test_partial_pipeline_on_a_cut_shape(cut_pair: tuple) -> None:
     err = min(np.median(np.linalg.norm(tgt - whole.vertices[m[res.correspondences.source]], axis=1))
               for m in (truth, sym[truth]))            # the figure is mirror-symmetric
     assert err / np.sqrt(whole.area) < 0.05
+
+
+def test_partial_refiner_runs_only_when_the_source_is_a_part(cut_pair: tuple) -> None:
+    part, whole, _, _ = cut_pair
+    pipe = Pipeline({**CFG, "partial": {"enabled": True}})
+    calls: list[int] = []
+    inner = pipe._partial_refiner
+
+    class Spy:
+        name = "partial_geodesic"
+
+        def refine(self, a, b, matches):  # type: ignore[no-untyped-def]
+            calls.append(1)
+            return inner.refine(a, b, matches)
+
+    pipe._partial_refiner = Spy()
+    pipe.match(whole, whole)                 # closed source: a whole shape, the default fmap
+    assert calls == []
+    pipe.match(part, whole)
+    assert calls == [1]

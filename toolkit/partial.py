@@ -389,7 +389,8 @@ trust reaches 0.63; ``min_trust``, below which a keypoint is not matched by grow
 units, the source then expressed in the target's units; ``"none"``, the third session's mode);
 ``rescale_descriptors``, recompute the source's HKS / WKS at the target's times / energies
 carried to the source (:func:`hiercorr.partial_scale.in_target_units`); ``refiner``, the
-refiner plugin that replaces the default ``fmap`` in partial mode (``""`` keeps ``[refine]``);
+refiner plugin that replaces the default ``fmap`` in partial mode when the source is found to
+be a part (an area ratio below 1; ``""`` keeps ``[refine]``);
 docs/paper-reading.md, "Issue 15, partial shapes (fourth session)", has the measurements."""
 
 

@@ -337,8 +337,9 @@ class Pipeline:
             a = self.prepare(source)
         with _timed(timings, "prepare_target"):
             b = self.prepare(target)
+        ratio = 1.0
         if self.config["partial"]["enabled"]:  # issue 15: a part in the whole's units (hiercorr.partial_scale)
-            a = self._in_target_units(a, b)
+            a, ratio = self._in_target_units(a, b)
         with _timed(timings, "matching"):
             found = self._plugins["matching"].match(a, b, self._plugins["solver"])
         pairs = found.pairs
@@ -355,7 +356,8 @@ class Pipeline:
             log.warning("%s", w)
         warnings += list(found.warnings)
         with _timed(timings, "refine"):  # seeded by the pairs kept (after the partial filter)
-            dense = self._refine(a, b, found if pairs is found.pairs else dataclasses.replace(found, pairs=pairs))
+            dense = self._refine(a, b, found if pairs is found.pairs else dataclasses.replace(found, pairs=pairs),
+                                 part=ratio < 1.0)
         seed = None
         if dense is not None:  # the sparse pairs re-read from the dense map
             seed, corr = corr, Correspondences(src, dense[src], pairs.level, pairs.cost)
@@ -390,21 +392,24 @@ class Pipeline:
         out = Correspondences(pm.pairs[:, 0], pm.pairs[:, 1], level, cost)
         return out, pm.unmatched, pm.reasons
 
-    def _in_target_units(self, a: PreparedShape, b: PreparedShape) -> PreparedShape:
-        """The source expressed in the target's units (:func:`hiercorr.partial_scale.in_target_units`)."""
+    def _in_target_units(self, a: PreparedShape, b: PreparedShape) -> tuple[PreparedShape, float]:
+        """The source expressed in the target's units (:func:`hiercorr.partial_scale.in_target_units`),
+        and the area ratio used."""
         from .partial_scale import area_ratio, in_target_units
 
         part = self.config["partial"]
         ratio = area_ratio(a, b, part["area_ratio"])
         return in_target_units(a, b, ratio, descriptors=part["rescale_descriptors"],
                                region_variance=getattr(self._plugins["region_descriptor"], "variance", None),
-                               point_variance=getattr(self._plugins["point_descriptor"], "variance", None))
+                               point_variance=getattr(self._plugins["point_descriptor"], "variance", None)), ratio
 
-    def _refine(self, a: PreparedShape, b: PreparedShape, found: Any) -> "np.ndarray | None":
-        """The refiner's working-mesh map, carried to the original meshes (or None)."""
+    def _refine(self, a: PreparedShape, b: PreparedShape, found: Any, *, part: bool = False) -> "np.ndarray | None":
+        """The refiner's working-mesh map, carried to the original meshes (or None); ``part``:
+        the source was found to be a part of the target (partial mode's refiner, if any)."""
         from .errors import RefinementError
 
-        refiner = self._partial_refiner if self._partial_refiner is not None else self._plugins["refine"]
+        use_partial = part and self._partial_refiner is not None
+        refiner = self._partial_refiner if use_partial else self._plugins["refine"]
         work = refiner.refine(a, b, found)
         if work is None:
             return None
@@ -412,7 +417,7 @@ class Pipeline:
         n_a, n_b = a.mesh.n_vertices, b.mesh.n_vertices
         if work.shape != (n_a,) or work.dtype.kind not in "iu" or (work.size and (work.min() < 0 or work.max() >= n_b)):
             raise RefinementError(
-                f"refiner {self.config['refine']['use']!r} must return ({n_a},) integer target "
+                f"refiner {getattr(refiner, 'name', self.config['refine']['use'])!r} must return ({n_a},) integer target "
                 f"vertices in [0, {n_b - 1}], got {work.dtype} {work.shape}"
             )
         return b.to_original[work[a.from_original]]
