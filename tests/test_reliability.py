@@ -209,7 +209,9 @@ def test_a_root_that_cannot_be_split_is_matched_as_one_leaf(demo, env):
 
 
 def test_a_timed_out_iqp_gives_its_incumbent_and_says_so(demo, env):
-    pipe = Pipeline({**FAST, "solver": {"use": "pulp", "time_limit": 1e-3, "enumerate_below": 0}},
+    # no presolve: the compiled branch and bound proves the demo's IQPs before any deadline check
+    pipe = Pipeline({**FAST, "solver": {"use": "pulp", "time_limit": 1e-3, "enumerate_below": 0,
+                                        "presolve_nodes": 0}},
                     cache_dir=env["cache"])
     result = pipe.match(demo.source, demo.target)
     assert len(result) >= 10
