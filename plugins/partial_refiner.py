@@ -24,9 +24,9 @@ from threadpoolctl import threadpool_limits
 from hiercorr.errors import ConfigError, RefinementError
 from hiercorr.fmap import candidate_lists, grid_sample, sampled_pointwise_map
 from hiercorr.hookspecs import hookimpl
-from hiercorr.params import check_bool, check_float, check_int
+from hiercorr.params import check_bool, check_float
 from hiercorr.partial_fmap import landmark_distance_map, slanted_landmark_map, slanted_size, slanted_zoomout
-from hiercorr.plugins.refiners import landmark_vertices
+from hiercorr.plugins.refiners import check_spectral_parameters, landmark_vertices
 
 if TYPE_CHECKING:
     from hiercorr.prepared import PreparedShape
@@ -89,23 +89,10 @@ class PartialFunctionalMapRefiner:
     pin_landmarks: bool = True
 
     def __post_init__(self) -> None:
-        owner = f"refiner {self.name!r}"
-        check_int(owner, "k_init", self.k_init, low=2)
-        check_int(owner, "k_final", self.k_final, low=2)
-        check_int(owner, "step", self.step, low=1)
-        check_int(owner, "n_times", self.n_times, low=1)
-        check_float(owner, "time_min", self.time_min, low=0.0, closed="neither")
-        check_float(owner, "time_max", self.time_max, low=0.0, closed="neither")
-        check_float(owner, "w_lap", self.w_lap, low=0.0)
-        check_int(owner, "sample", self.sample, low=10)
-        check_int(owner, "n_cells", self.n_cells, low=1)
+        owner = check_spectral_parameters(self)
         check_float(owner, "area_ratio", self.area_ratio, low=0.0, high=1.0)
         check_bool(owner, "slant", self.slant)
         check_bool(owner, "pin_landmarks", self.pin_landmarks)
-        if self.k_final < self.k_init:
-            raise ConfigError(f"{owner}: k_final must be >= k_init ({self.k_init}), got {self.k_final}")
-        if self.time_max < self.time_min:
-            raise ConfigError(f"{owner}: time_max must be >= time_min ({self.time_min}), got {self.time_max}")
 
     def ratio(self, source: "PreparedShape", target: "PreparedShape") -> float:
         """The area ratio used: ``area_ratio``, or from the shapes' scales when 0 (<= 1)."""

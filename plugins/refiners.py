@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
-from hiercorr.errors import RefinementError
+from hiercorr.errors import ConfigError, RefinementError
 from hiercorr.fmap import (
     candidate_lists,
     fit_functional_map,
@@ -45,7 +45,7 @@ if TYPE_CHECKING:
     from hiercorr.prepared import PreparedShape
     from hiercorr.results import KeypointMatches
 
-__all__ = ["NoRefiner", "FunctionalMapRefiner", "landmark_vertices"]
+__all__ = ["NoRefiner", "FunctionalMapRefiner", "landmark_vertices", "check_spectral_parameters"]
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +56,31 @@ def landmark_vertices(source: "PreparedShape", target: "PreparedShape",
     pairs = matches.pairs
     return (source.keypoints.indices[pairs.source].astype(np.int64),
             target.keypoints.indices[pairs.target].astype(np.int64))
+
+
+def check_spectral_parameters(refiner: object) -> str:
+    """Validate the parameters every landmark-seeded functional-map refiner shares (``k_init``,
+    ``k_final``, ``step``, ``n_times``, ``time_min``, ``time_max``, ``w_lap``, ``sample``,
+    ``n_cells``) and return the owner name for further checks.
+
+    Raises
+    ------
+    ConfigError
+        A parameter out of its range, ``k_final < k_init`` or ``time_max < time_min``.
+    """
+    r = refiner
+    owner = f"refiner {getattr(r, 'name', type(r).__name__)!r}"
+    for name, low in (("k_init", 2), ("k_final", 2), ("step", 1), ("n_times", 1), ("sample", 10), ("n_cells", 1)):
+        check_int(owner, name, getattr(r, name), low=low)
+    for name in ("time_min", "time_max"):
+        check_float(owner, name, getattr(r, name), low=0.0, closed="neither")
+    check_float(owner, "w_lap", getattr(r, "w_lap"), low=0.0)
+    if getattr(r, "k_final") < getattr(r, "k_init"):
+        raise ConfigError(f"{owner}: k_final must be >= k_init ({getattr(r, 'k_init')}), got {getattr(r, 'k_final')}")
+    if getattr(r, "time_max") < getattr(r, "time_min"):
+        raise ConfigError(f"{owner}: time_max must be >= time_min ({getattr(r, 'time_min')}), "
+                          f"got {getattr(r, 'time_max')}")
+    return owner
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -182,16 +207,7 @@ class FunctionalMapRefiner:
     adjoint: bool = True
 
     def __post_init__(self) -> None:
-        owner = f"refiner {self.name!r}"
-        check_int(owner, "k_init", self.k_init, low=2)
-        check_int(owner, "k_final", self.k_final, low=2)
-        check_int(owner, "step", self.step, low=1)
-        check_int(owner, "n_times", self.n_times, low=1)
-        check_float(owner, "time_min", self.time_min, low=0.0, closed="neither")
-        check_float(owner, "time_max", self.time_max, low=0.0, closed="neither")
-        check_float(owner, "w_lap", self.w_lap, low=0.0)
-        check_int(owner, "sample", self.sample, low=10)
-        check_int(owner, "n_cells", self.n_cells, low=1)
+        owner = check_spectral_parameters(self)
         check_float(owner, "inlier_factor", self.inlier_factor, low=0.0)
         check_int(owner, "consensus", self.consensus, low=0)
         check_int(owner, "consensus_size", self.consensus_size, low=2)
@@ -205,14 +221,6 @@ class FunctionalMapRefiner:
         object.__setattr__(self, "polish_k", check_int_tuple(owner, "polish_k", self.polish_k, low=2,
                                                                 allow_empty=True))
         check_bool(owner, "adjoint", self.adjoint)
-        if self.k_final < self.k_init:
-            from hiercorr.errors import ConfigError
-
-            raise ConfigError(f"{owner}: k_final must be >= k_init ({self.k_init}), got {self.k_final}")
-        if self.time_max < self.time_min:
-            from hiercorr.errors import ConfigError
-
-            raise ConfigError(f"{owner}: time_max must be >= time_min ({self.time_min}), got {self.time_max}")
 
     def refine(self, source: "PreparedShape", target: "PreparedShape",
                matches: "KeypointMatches") -> NDArray[np.int64]:
