@@ -168,11 +168,9 @@ def fit_functional_map(desc_a: NDArray[np.float64], desc_b: NDArray[np.float64],
     gram = b @ b.T                                   # (kb, kb)
     rhs = a @ b.T                                    # (ka, kb)
     ridge = 1e-9 * max(float(np.trace(gram)) / max(lb.size, 1), 1e-12)
-    out = np.empty((la.size, lb.size))
-    for r in range(la.size):
-        mat = gram + np.diag(w_lap * (lb - la[r]) ** 2 + ridge)
-        out[r] = np.linalg.solve(mat, rhs[r])        # mat is symmetric: c mat = rhs <=> mat c^T = rhs^T
-    return out
+    diag = w_lap * (lb[None, :] - la[:, None]) ** 2 + ridge          # (ka, kb): one system per row
+    mats = gram[None, :, :] + diag[:, :, None] * np.eye(lb.size)[None, :, :]
+    return np.linalg.solve(mats, rhs[:, :, None])[:, :, 0]  # symmetric: c mat = rhs <=> mat c^T = rhs^T
 
 
 NN_CHUNK = 1024
