@@ -170,7 +170,8 @@ def fit_functional_map(desc_a: NDArray[np.float64], desc_b: NDArray[np.float64],
     ridge = 1e-9 * max(float(np.trace(gram)) / max(lb.size, 1), 1e-12)
     diag = w_lap * (lb[None, :] - la[:, None]) ** 2 + ridge          # (ka, kb): one system per row
     mats = gram[None, :, :] + diag[:, :, None] * np.eye(lb.size)[None, :, :]
-    return np.linalg.solve(mats, rhs[:, :, None])[:, :, 0]  # symmetric: c mat = rhs <=> mat c^T = rhs^T
+    sol = np.linalg.solve(mats, rhs[:, :, None])[:, :, 0]  # symmetric: c mat = rhs <=> mat c^T = rhs^T
+    return np.asarray(sol, dtype=np.float64)
 
 
 NN_CHUNK = 1024
