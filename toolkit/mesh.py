@@ -216,12 +216,21 @@ class Mesh:
 
     # -- topology ------------------------------------------------------------------------------
     @cached_property
+    def _edge_keys_and_counts(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """The sorted distinct keys of :func:`edge_keys` (real edges only) and how many face
+        sides each occurs on: one sort serves :attr:`edges` and :attr:`edge_face_counts`."""
+        key, real = edge_keys(self.faces, self.n_vertices)
+        key = np.sort(key[real])  # sort and drop repeats: 8x faster than np.unique's hashing here
+        if not key.size:
+            return key, np.zeros(0, dtype=np.int64)
+        starts = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+        return key[starts], np.diff(np.append(starts, key.size)).astype(np.int64)
+
+    @cached_property
     def edges(self) -> NDArray[np.int64]:
         """(e, 2) int64: unique undirected edges, each as (smaller, larger) vertex index,
         sorted by smaller then larger index."""
-        key, real = edge_keys(self.faces, self.n_vertices)
-        key = np.sort(key[real])  # sort and drop repeats: 8x faster than np.unique's hashing here
-        key = key[np.concatenate([[True], key[1:] != key[:-1]])] if key.size else key
+        key = self._edge_keys_and_counts[0]
         n = np.int64(self.n_vertices)
         return readonly(np.column_stack([key // n, key % n]))
 
@@ -246,9 +255,7 @@ class Mesh:
     @cached_property
     def edge_face_counts(self) -> NDArray[np.int64]:
         """(e,) int64: how many faces share each edge of :attr:`edges` (2 on a closed manifold)."""
-        key, real = edge_keys(self.faces, self.n_vertices)
-        _, counts = np.unique(key[real], return_counts=True)
-        return readonly(counts.astype(np.int64))
+        return readonly(self._edge_keys_and_counts[1].copy())
 
     @cached_property
     def components(self) -> NDArray[np.int64]:
