@@ -37,6 +37,14 @@ __all__ = ["PartialFunctionalMapRefiner", "LandmarkDistanceRefiner"]
 log = logging.getLogger(__name__)
 
 
+def _area_ratio(source: "PreparedShape", target: "PreparedShape", given: float) -> float:
+    """``given`` if positive, else ``(scale_a / scale_b)^2`` (the areas in the user's units),
+    clipped to 1: the area ratio both partial refiners use."""
+    if given > 0:
+        return float(given)
+    return float(min((source.scale / target.scale) ** 2, 1.0))
+
+
 @dataclass(frozen=True, kw_only=True)
 class PartialFunctionalMapRefiner:
     """Slanted functional map from a partial source to a whole target, grown by ZoomOut.
@@ -96,9 +104,7 @@ class PartialFunctionalMapRefiner:
 
     def ratio(self, source: "PreparedShape", target: "PreparedShape") -> float:
         """The area ratio used: ``area_ratio``, or from the shapes' scales when 0 (<= 1)."""
-        if self.area_ratio > 0:
-            return float(self.area_ratio)
-        return float(min((source.scale / target.scale) ** 2, 1.0))
+        return _area_ratio(source, target, self.area_ratio)
 
     def refine(self, source: "PreparedShape", target: "PreparedShape",
                matches: "KeypointMatches") -> NDArray[np.int64]:
@@ -133,12 +139,6 @@ class PartialFunctionalMapRefiner:
         if self.pin_landmarks:
             out[pa] = pb
         return out
-
-
-def _area_ratio(source: "PreparedShape", target: "PreparedShape", given: float) -> float:
-    if given > 0:
-        return float(given)
-    return float(min((source.scale / target.scale) ** 2, 1.0))
 
 
 GEODESIC_SOLVERS: tuple[str, ...] = ("heat", "dijkstra", "fast_marching")
