@@ -44,12 +44,11 @@ def _corner_components(faces: NDArray[np.int64]) -> tuple[int, NDArray[np.int64]
     n = np.int64(int(faces.max()) + 1 if faces.size else 1)
     corner = np.arange(3 * m).reshape(m, 3)
     a = faces.T.reshape(-1)  # edge (k, k+1) of every face, k = 0, 1, 2 in turn
-    b = faces[:, [1, 2, 0]].T.reshape(-1)
     ca = corner.T.reshape(-1)  # corner at vertex a of the edge
     cb = corner[:, [1, 2, 0]].T.reshape(-1)  # corner at vertex b
     # one stable sort of the (low, high) keys: ties keep (k, face) order, as the former sort
     # of each k's edges followed by a stable sort of their concatenation did
-    keys = np.minimum(a, b) * n + np.maximum(a, b)
+    keys, _ = edge_keys(faces, int(n))  # (low, high) of edge (k, k+1), in the same (k, face) order as a
     order = np.argsort(keys, kind="stable")
     keys, ca, cb, va = keys[order], ca[order], cb[order], a[order]
     same = keys[1:] == keys[:-1]  # consecutive half-edges of one edge (manifold: pairs)
@@ -109,7 +108,7 @@ def _orient(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], int]:
     n = np.int64(int(faces.max()) + 1 if faces.size else 1)
     directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     owner = np.tile(np.arange(m), 3)
-    key = np.minimum(directed[:, 0], directed[:, 1]) * n + np.maximum(directed[:, 0], directed[:, 1])
+    key, _ = edge_keys(faces, int(n))  # the undirected edge of each directed one, same order
     order = np.argsort(key, kind="stable")
     key, directed, owner = key[order], directed[order], owner[order]
     same = np.flatnonzero(key[1:] == key[:-1])
