@@ -453,14 +453,12 @@ def _gl_costs(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[
 
 
 def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairSpace,
-                free: NDArray[np.int64], n_free_rows: int, ascent: int = 0,
-                extra: NDArray[np.float64] | None = None
+                free: NDArray[np.int64], n_free_rows: int, ascent: int = 0
                 ) -> tuple[float, NDArray[np.int64] | None, NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
     """Bound of a node from its free pairs: (bound, completing pairs or None, h, row runs, the
     free pairs that remain after dropping those without a completion).
 
     ``n_free_rows`` rows are unfixed; if some has no free pair left the node is infeasible.
-    ``extra`` (one per free pair, without ``ascent``) is added to the free pairs' bound costs.
     """
     empty = np.zeros(0, dtype=np.int64)
     if free.size == 0:
@@ -487,8 +485,6 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], space: PairS
         h = lin + mins.sum(axis=1)
     else:
         h = _gl_costs(wb, base, free, rows[seg], seg)
-        if extra is not None:
-            h = h + extra
     bound, chosen = _lap_bound(space, free, run, seg, h)
     return bound + const, chosen, h, seg, free
 
