@@ -105,10 +105,7 @@ def border_distances(mesh: Mesh, vertices: NDArray[np.int64]) -> NDArray[np.floa
     (k,) float64
         ``+inf`` on a closed mesh (no boundary).
     """
-    f = mesh.faces
-    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, count = np.unique(edges, axis=0, return_counts=True)
-    border = np.unique(uniq[count == 1])
+    border = np.unique(mesh.edges[mesh.edge_face_counts == 1])  # vertices of one-face edges
     if border.size == 0:
         return np.full(len(vertices), np.inf)
     d = csgraph.dijkstra(mesh.adjacency, directed=False, indices=border, min_only=True)

@@ -46,11 +46,8 @@ filter estimating a relative scale)."""
 
 
 def has_boundary(mesh: Mesh) -> bool:
-    """True when some edge of ``mesh`` belongs to a single face."""
-    f = mesh.faces
-    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    _, count = np.unique(edges, axis=0, return_counts=True)
-    return bool((count == 1).any())
+    """True when some edge of ``mesh`` belongs to a single face (:attr:`Mesh.edge_face_counts`)."""
+    return bool((mesh.edge_face_counts == 1).any())
 
 
 def area_ratio(source: PreparedShape, target: PreparedShape, how: str) -> float:
