@@ -106,15 +106,6 @@ def _segment_sum(values: NDArray[np.float64], indptr: NDArray[np.int64]) -> NDAr
     return out
 
 
-def _row_sums(values: NDArray[np.float64], indptr: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Sum ``values`` (nnz, ...) over the CSR rows given by ``indptr`` (n + 1,) -> (n, ...)."""
-    flat = values.reshape(values.shape[0], -1)
-    out = np.empty((indptr.size - 1, flat.shape[1]))
-    for c in range(flat.shape[1]):
-        out[:, c] = _segment_sum(flat[:, c], indptr)
-    return out.reshape((indptr.size - 1,) + values.shape[1:])
-
-
 BLOCK_ENTRIES = 16384
 """Neighbourhood entries per block in :func:`local_frames` and :func:`fit_quadrics`: the rows
 are processed a block at a time so that each block's temporaries (a dozen arrays of

@@ -360,12 +360,14 @@ def _old_fit_quadrics(vertices, frames, nbhd, scale):
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_row_sums_as_the_2d_reduceat(seed):
+def test_segment_sums_per_column_as_the_2d_reduceat(seed):
     rng = np.random.default_rng(seed)
     counts = rng.integers(0, 200, size=300)
     indptr = np.concatenate([[0], np.cumsum(counts)])
     values = rng.standard_normal((int(indptr[-1]), 3, 2)) * 10.0 ** rng.integers(-6, 6, size=(int(indptr[-1]), 1, 1))
-    assert np.array_equal(harris3d._row_sums(values, indptr), _old_row_sums(values, indptr))
+    flat, want = values.reshape(values.shape[0], -1), _old_row_sums(values, indptr).reshape(counts.size, -1)
+    for c in range(flat.shape[1]):  # what local_frames and fit_quadrics sum: one strided column at a time
+        assert np.array_equal(harris3d._segment_sum(flat[:, c], indptr), want[:, c])
 
 
 @pytest.mark.parametrize("mesh", MESHES)
