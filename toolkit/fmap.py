@@ -305,10 +305,17 @@ def pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
     (q,) int64
         Indices into the rows of ``phi_b``.
     """
+    return nearest_rows(*_embeddings(fmap, phi_a, phi_b, adjoint))
+
+
+def _embeddings(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
+                adjoint: bool) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The rows compared to read a point-to-point map from ``C``, in float32 as
+    :func:`nearest_rows` compares them: ``(phi_a, phi_b C^T)`` (adjoint) or ``(phi_a C, phi_b)``."""
     ka, kb = fmap.shape
-    if not adjoint:
-        return nearest_rows(phi_a[:, :ka] @ fmap, phi_b[:, :kb])
-    return nearest_rows(phi_a[:, :ka], phi_b[:, :kb] @ fmap.T)
+    if adjoint:
+        return np.asarray(phi_a[:, :ka], dtype=np.float32), np.asarray(phi_b[:, :kb] @ fmap.T, dtype=np.float32)
+    return np.asarray(phi_a[:, :ka] @ fmap, dtype=np.float32), np.asarray(phi_b[:, :kb], dtype=np.float32)
 
 
 def functional_map_from_pointwise(phi_a: NDArray[np.float64], phi_b_mapped: NDArray[np.float64],
@@ -373,13 +380,7 @@ def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
     (q,) int64
         Target vertices.
     """
-    ka, kb = fmap.shape
-    if adjoint:
-        emb = np.asarray(phi_a[:, :ka], dtype=np.float32)
-        base = np.asarray(phi_b[:, :kb] @ fmap.T, dtype=np.float32)
-    else:
-        emb = np.asarray(phi_a[:, :ka] @ fmap, dtype=np.float32)
-        base = np.asarray(phi_b[:, :kb], dtype=np.float32)
+    emb, base = _embeddings(fmap, phi_a, phi_b, adjoint)
     best = nearest_rows(emb, base[samples_b]) if start is None else np.asarray(start, dtype=np.int64)
     return local_nearest_rows(emb, base, candidates, best)
 
