@@ -26,7 +26,7 @@ from hiercorr.fmap import candidate_lists, grid_sample, sampled_pointwise_map
 from hiercorr.hookspecs import hookimpl
 from hiercorr.params import check_bool, check_float
 from hiercorr.partial_fmap import landmark_distance_map, slanted_landmark_map, slanted_size, slanted_zoomout
-from hiercorr.plugins.refiners import check_spectral_parameters, landmark_vertices
+from hiercorr.plugins.refiners import SpectralRefinerParameters, landmark_vertices
 
 if TYPE_CHECKING:
     from hiercorr.prepared import PreparedShape
@@ -46,7 +46,7 @@ def _area_ratio(source: "PreparedShape", target: "PreparedShape", given: float) 
 
 
 @dataclass(frozen=True, kw_only=True)
-class PartialFunctionalMapRefiner:
+class PartialFunctionalMapRefiner(SpectralRefinerParameters):
     """Slanted functional map from a partial source to a whole target, grown by ZoomOut.
 
     Parameters
@@ -83,21 +83,12 @@ class PartialFunctionalMapRefiner:
     """
 
     name: ClassVar[str] = "partial_fmap"
-    k_init: int = 15
-    k_final: int = 80
-    step: int = 5
-    n_times: int = 3
-    time_min: float = 1.0
-    time_max: float = 16.0
-    w_lap: float = 1.0
-    sample: int = 2000
-    n_cells: int = 16
     area_ratio: float = 0.0
     slant: bool = False
     pin_landmarks: bool = True
 
     def __post_init__(self) -> None:
-        owner = check_spectral_parameters(self)
+        owner = self._check_spectral()
         check_float(owner, "area_ratio", self.area_ratio, low=0.0, high=1.0)
         check_bool(owner, "slant", self.slant)
         check_bool(owner, "pin_landmarks", self.pin_landmarks)

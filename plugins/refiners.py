@@ -45,7 +45,7 @@ if TYPE_CHECKING:
     from hiercorr.prepared import PreparedShape
     from hiercorr.results import KeypointMatches
 
-__all__ = ["NoRefiner", "FunctionalMapRefiner", "landmark_vertices", "check_spectral_parameters"]
+__all__ = ["NoRefiner", "FunctionalMapRefiner", "landmark_vertices", "SpectralRefinerParameters"]
 
 log = logging.getLogger(__name__)
 
@@ -58,29 +58,42 @@ def landmark_vertices(source: "PreparedShape", target: "PreparedShape",
             target.keypoints.indices[pairs.target].astype(np.int64))
 
 
-def check_spectral_parameters(refiner: object) -> str:
-    """Validate the parameters every landmark-seeded functional-map refiner shares (``k_init``,
-    ``k_final``, ``step``, ``n_times``, ``time_min``, ``time_max``, ``w_lap``, ``sample``,
-    ``n_cells``) and return the owner name for further checks.
+@dataclass(frozen=True, kw_only=True)
+class SpectralRefinerParameters:
+    """The parameters every landmark-seeded functional-map refiner shares (``fmap``,
+    ``partial_fmap``), their defaults and their checks; each refiner documents them."""
 
-    Raises
-    ------
-    ConfigError
-        A parameter out of its range, ``k_final < k_init`` or ``time_max < time_min``.
-    """
-    r = refiner
-    owner = f"refiner {getattr(r, 'name', type(r).__name__)!r}"
-    for name, low in (("k_init", 2), ("k_final", 2), ("step", 1), ("n_times", 1), ("sample", 10), ("n_cells", 1)):
-        check_int(owner, name, getattr(r, name), low=low)
-    for name in ("time_min", "time_max"):
-        check_float(owner, name, getattr(r, name), low=0.0, closed="neither")
-    check_float(owner, "w_lap", getattr(r, "w_lap"), low=0.0)
-    if getattr(r, "k_final") < getattr(r, "k_init"):
-        raise ConfigError(f"{owner}: k_final must be >= k_init ({getattr(r, 'k_init')}), got {getattr(r, 'k_final')}")
-    if getattr(r, "time_max") < getattr(r, "time_min"):
-        raise ConfigError(f"{owner}: time_max must be >= time_min ({getattr(r, 'time_min')}), "
-                          f"got {getattr(r, 'time_max')}")
-    return owner
+    k_init: int = 15
+    k_final: int = 80
+    step: int = 5
+    n_times: int = 3
+    time_min: float = 1.0
+    time_max: float = 16.0
+    w_lap: float = 1.0
+    sample: int = 2000
+    n_cells: int = 16
+
+    def _check_spectral(self) -> str:
+        """Validate the shared parameters; return the owner name for further checks.
+
+        Raises
+        ------
+        ConfigError
+            A parameter out of its range, ``k_final < k_init`` or ``time_max < time_min``.
+        """
+        owner = f"refiner {getattr(self, 'name', type(self).__name__)!r}"
+        for name, value, low in (("k_init", self.k_init, 2), ("k_final", self.k_final, 2), ("step", self.step, 1),
+                                 ("n_times", self.n_times, 1), ("sample", self.sample, 10),
+                                 ("n_cells", self.n_cells, 1)):
+            check_int(owner, name, value, low=low)
+        check_float(owner, "time_min", self.time_min, low=0.0, closed="neither")
+        check_float(owner, "time_max", self.time_max, low=0.0, closed="neither")
+        check_float(owner, "w_lap", self.w_lap, low=0.0)
+        if self.k_final < self.k_init:
+            raise ConfigError(f"{owner}: k_final must be >= k_init ({self.k_init}), got {self.k_final}")
+        if self.time_max < self.time_min:
+            raise ConfigError(f"{owner}: time_max must be >= time_min ({self.time_min}), got {self.time_max}")
+        return owner
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -96,7 +109,7 @@ class NoRefiner:
 
 
 @dataclass(frozen=True, kw_only=True)
-class FunctionalMapRefiner:
+class FunctionalMapRefiner(SpectralRefinerParameters):
     """Landmark-seeded functional map, then ZoomOut on samples (Melzi et al. 2019; Magnet and
     Ovsjanikov 2023).
 
@@ -184,15 +197,6 @@ class FunctionalMapRefiner:
     """
 
     name: ClassVar[str] = "fmap"
-    k_init: int = 15
-    k_final: int = 80
-    step: int = 5
-    n_times: int = 3
-    time_min: float = 1.0
-    time_max: float = 16.0
-    w_lap: float = 1.0
-    sample: int = 2000
-    n_cells: int = 16
     inlier_factor: float = 0.0
     consensus: int = 300
     consensus_size: int = 4
@@ -207,7 +211,7 @@ class FunctionalMapRefiner:
     adjoint: bool = True
 
     def __post_init__(self) -> None:
-        owner = check_spectral_parameters(self)
+        owner = self._check_spectral()
         check_float(owner, "inlier_factor", self.inlier_factor, low=0.0)
         check_int(owner, "consensus", self.consensus, low=0)
         check_int(owner, "consensus_size", self.consensus_size, low=2)
