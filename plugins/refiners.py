@@ -33,12 +33,13 @@ from hiercorr.fmap import (
     landmark_coefficients,
     nearest_rows,
     pointwise_map,
+    sample_spacing,
     sampled_pointwise_map,
     uncovered_share,
     zoomout,
 )
 from hiercorr.hookspecs import hookimpl
-from hiercorr.orientation import map_orientation, outward_sign
+from hiercorr.orientation import map_orientation, outward_sign, sample_triangles
 from hiercorr.params import check_bool, check_float, check_int, check_int_tuple
 
 if TYPE_CHECKING:
@@ -185,10 +186,13 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         After the final extraction, ZoomOut steps on the dense map itself: for each size (in
         increasing order, clipped to the spectra), the functional map is fitted by least
         squares to the map of every source vertex and the map read again (with the same
-        candidate lists). Steps above ``k_final`` add detail the samples cannot carry (tosca5k
-        wolf1 0.0056 -> 0.0042, cat1 at 10k 0.0261 -> 0.0235 with (90, 100)); each step
-        searches around the last map's image (the 16 cells of the sample nearest it), no
-        coarse search. () turns it off (the third session's refiner).
+        candidate lists). Steps above ``k_final`` add detail the samples cannot carry; each
+        step searches around the last map's image (the 16 cells of the sample nearest it), no
+        coarse search. (120, 160) needs the prepared basis of ``[spectrum] refine_eigenpairs =
+        160``: dense error 0.0209 -> 0.0196 on tosca5k (10 of 11 pairs better) and 0.0164 ->
+        0.0145 on tosca (16 of 17) against the fourth session's (90, 100) on 100 eigenpairs
+        (docs/paper-reading.md, "Issue 12, fifth session"). () turns it off (the third
+        session's refiner).
     adjoint : bool
         Read point-to-point maps in ZoomOut's adjoint form (rows of ``Phi_a`` against rows of
         ``Phi_b C^T``); False reads the direct form (rows of ``Phi_a C`` against ``Phi_b``), the
@@ -207,7 +211,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
     restart_k: tuple[int, ...] = (4, 6)
     mirror_restarts: bool = True
     restart_judge_k: int = 40
-    polish_k: tuple[int, ...] = (90, 100)
+    polish_k: tuple[int, ...] = (120, 160)
     adjoint: bool = True
 
     def __post_init__(self) -> None:
@@ -297,13 +301,16 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         na = source.mesh.vertex_normals * outward_sign(xa, source.mesh.faces)
         nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
 
+        source_side = sample_triangles(xa, na, samples)  # the same samples for every map judged
+        spacing = sample_spacing(xb, samples_b)
+
         def judge(m: NDArray[np.int64]) -> tuple[float, float, NDArray[np.float64]]:
             """(defect, share of samples on the minority orientation, orientation scores)."""
-            score = map_orientation(xa, na, xb, nb, samples, m)
+            score = map_orientation(xa, na, xb, nb, samples, m, source_side=source_side)
             wrong = float(np.mean(score < 0))
             if self.mirror_restarts:
                 wrong = min(wrong, 1.0 - wrong)
-            return wrong + uncovered_share(xb, samples_b, m), wrong, score
+            return wrong + uncovered_share(xb, samples_b, m, spacing), wrong, score
 
         defect, reversed_now, score = judge(images)
         restarted = False

@@ -195,10 +195,17 @@ def test_disconnected_spectrum_raises(bumpy, cls: type) -> None:
         cls().compute(Spectrum(lam, s.eigenvectors, s.mass), np.arange(3))
 
 
+def test_truncated_spectrum_keeps_the_first_eigenpairs(bumpy) -> None:
+    s = bumpy[2]
+    three = s.truncated(3)
+    assert three.k == 3 and np.array_equal(three.mass, s.mass)
+    assert np.array_equal(three.eigenvalues, s.eigenvalues[:3]) and np.array_equal(three.eigenvectors, s.eigenvectors[:, :3])
+    assert s.truncated(s.k) is s and s.truncated(s.k + 5) is s
+
+
 def test_tiny_spectra(bumpy) -> None:
     s = bumpy[2]
-    one = Spectrum(s.eigenvalues[:1], s.eigenvectors[:, :1], s.mass)
-    two = Spectrum(s.eigenvalues[:2], s.eigenvectors[:, :2], s.mass)
+    one, two = s.truncated(1), s.truncated(2)
     for cls in (HeatKernelSignature, WaveKernelSignature):
         with pytest.raises(DescriptorInputError, match="at least 2 eigenpairs"):
             cls().compute(one, np.arange(3))

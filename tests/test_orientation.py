@@ -15,6 +15,7 @@ from hiercorr.orientation import (
     orientation_channels,
     outward_sign,
     pair_orientation,
+    sample_triangles,
     triple_orientation,
     triple_table,
 )
@@ -188,6 +189,13 @@ def test_map_orientation_keeps_an_isometry_and_flips_a_mirror_twin():
     assert np.all(score[x > 0.3] > 0.9) and np.all(score[x < -0.3] < -0.9)
     with pytest.raises(OrientationError, match="equal length"):
         map_orientation(v, normals, moved, moved_normals, samples, samples[:-1])
+    # the source side computed once scores every map exactly as computing it each time
+    side = sample_triangles(u, n_u, samples)
+    assert np.array_equal(map_orientation(u, n_u, u, n_u, samples, images, source_side=side), score)
+    assert np.array_equal(map_orientation(v, normals, mirror, mirror_normals, samples, samples,
+                                          source_side=sample_triangles(v, normals, samples)), flipped)
+    with pytest.raises(OrientationError, match="source_side is for"):
+        map_orientation(u, n_u, u, n_u, samples[:-1], images[:-1], source_side=side)
 
 
 def test_triple_table_is_every_triple_orientation(sphere_kp):

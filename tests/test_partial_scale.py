@@ -95,7 +95,7 @@ def test_rescaled_descriptors_are_closer_to_the_whole(prepared: tuple, cut_pair:
     work_b = b.from_original[true_b]
     from hiercorr.plugins.spectral_descriptors import WaveKernelSignature
 
-    wks_b = WaveKernelSignature().compute(b.spectrum, work_b).values
+    wks_b = WaveKernelSignature().compute(b.descriptor_spectrum, work_b).values
     before = np.linalg.norm(a.point_descriptors.values - wks_b, axis=1)
     after = np.linalg.norm(r.point_descriptors.values - wks_b, axis=1)
     assert np.median(after) < 0.8 * np.median(before)

@@ -11,7 +11,7 @@ from hiercorr import MatchResult, PreparedShape, __version__
 from hiercorr.errors import OutputExistsError, PreparedShapeError, TooFewKeypointsError
 from hiercorr.pipeline import Pipeline
 
-FAST = {"preprocess": {"target_vertices": 3000}, "spectrum": {"n_eigenpairs": 40},
+FAST = {"preprocess": {"target_vertices": 3000}, "spectrum": {"n_eigenpairs": 40, "refine_eigenpairs": 50},
         "keypoints": {"n_points": 60}}
 
 
@@ -43,7 +43,7 @@ def test_prepare_fills_every_stage(prepared, demo):
     assert prepared.region_descriptors.values.shape[0] == k and prepared.region_descriptors.name == "hks"
     assert prepared.point_descriptors.values.shape[0] == k and prepared.point_descriptors.name == "wks"
     assert prepared.tree.root.keypoints.size <= k
-    assert prepared.spectrum.k == 40
+    assert prepared.spectrum.k == 50 and prepared.descriptor_spectrum.k == prepared.n_descriptor_eigenpairs == 40
     assert set(prepared.timings) >= {"spectrum", "keypoints", "geodesics", "descriptors", "tree"}
     # keypoints map back onto original vertices near them
     orig = demo.target.vertices[prepared.keypoint_vertices_original]
@@ -64,7 +64,19 @@ def test_save_load_round_trip(prepared, pipe, tmp_path):
     assert np.allclose(again.geodesics, prepared.geodesics)
     assert np.allclose(again.point_descriptors.values, prepared.point_descriptors.values)
     assert again.tree.summary() == prepared.tree.summary()
+    assert again.spectrum.k == 50 and again.descriptor_spectrum.k == 40
     assert pipe.prepare(path).config_digest == prepared.config_digest
+
+
+def test_refine_eigenpairs_extend_the_basis_without_changing_descriptors(prepared, demo):
+    """The refiner's extra eigenpairs come from the same eigensolve; the descriptors, computed
+    from the first n_eigenpairs, are those of a solve for n_eigenpairs alone."""
+    alone = Pipeline({**FAST, "spectrum": {"n_eigenpairs": 40, "refine_eigenpairs": 0}}).prepare(demo.target)
+    assert alone.spectrum.k == alone.descriptor_spectrum.k == 40
+    assert np.allclose(alone.spectrum.eigenvalues, prepared.descriptor_spectrum.eigenvalues, rtol=1e-8, atol=1e-10)
+    assert np.array_equal(prepared.descriptor_spectrum.eigenvectors, prepared.spectrum.eigenvectors[:, :40])
+    assert np.allclose(alone.region_descriptors.values, prepared.region_descriptors.values, rtol=1e-5, atol=1e-8)
+    assert np.allclose(alone.point_descriptors.values, prepared.point_descriptors.values, rtol=1e-5, atol=1e-8)
 
 
 def test_load_refuses_other_version_config_and_corrupt_files(prepared, tmp_path):

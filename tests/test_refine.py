@@ -21,6 +21,7 @@ from hiercorr.fmap import (
     grid_sample,
     local_nearest_rows,
     nearest_rows,
+    sample_spacing,
     uncovered_share,
     zoomout,
 )
@@ -380,8 +381,13 @@ def test_uncovered_share_sees_a_map_that_is_not_onto(fixture):
     half = samples[pts[samples, 0] > np.median(pts[samples, 0])]
     folded = np.where(pts[samples, 0] > np.median(pts[samples, 0]), samples, half[0])
     assert 0.4 < uncovered_share(pts, samples, folded) < 0.6
+    spacing = sample_spacing(pts, samples)
+    assert 0.5 * np.sqrt(b.mesh.area / samples.size) < spacing < 2.0 * np.sqrt(b.mesh.area / samples.size)
+    assert uncovered_share(pts, samples, folded, spacing) == uncovered_share(pts, samples, folded)
     with pytest.raises(FunctionalMapError, match="target samples"):
         uncovered_share(pts, samples[:1], samples)
+    with pytest.raises(FunctionalMapError, match="sample spacing"):
+        sample_spacing(pts, samples[:1])
 
 
 def test_the_adjoint_and_direct_forms_agree_for_an_orthogonal_map_only():

@@ -72,14 +72,17 @@ its budget; ``geodesics = "fast_marching"`` restores the paper's choice. ``refin
 
 CORE_DEFAULTS: dict[str, dict[str, Any]] = {
     "preprocess": {"target_vertices": 10000, "clean": True, "largest_component": True},
-    "spectrum": {"n_eigenpairs": 100},
+    "spectrum": {"n_eigenpairs": 100, "refine_eigenpairs": 160},
     "density": {"enabled": True, "cutoff": "auto"},
     "tree": {"leaf_area": 0.1, "max_depth": 8},
     "plugins": {"disable": []},
     "partial": dict(PARTIAL_DEFAULTS),  # issue 15: see hiercorr.partial
 }
 """Core settings. ``target_vertices``: simplify to about this many vertices (Section 5.1:
-10,000). ``n_eigenpairs``: Laplace-Beltrami eigenpairs for HKS/WKS. ``density.cutoff``: the
+10,000). ``n_eigenpairs``: Laplace-Beltrami eigenpairs for HKS/WKS (and spectral distances).
+``refine_eigenpairs``: eigenpairs kept for the dense refinement (its last ZoomOut steps reach
+them; computed in the same eigensolve when larger than ``n_eigenpairs``; docs/paper-reading.md,
+"Issue 12, fifth session"). ``density.cutoff``: the
 density filter's cut-off (Eq. 1), a number or ``"auto"`` (the rule of
 :func:`hiercorr.density.density_cutoff`). ``leaf_area``: a node whose patch is smaller than
 this fraction of the shape is a leaf (Algorithm 1, line 3). ``plugins.disable``: plugin names
@@ -137,6 +140,7 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_bool(owner, "largest_component", out["largest_component"])
     elif section == "spectrum":
         check_int(owner, "n_eigenpairs", out["n_eigenpairs"], low=2)
+        check_int(owner, "refine_eigenpairs", out["refine_eigenpairs"], low=0)
     elif section == "density":
         check_bool(owner, "enabled", out["enabled"])
         if out["cutoff"] != "auto":

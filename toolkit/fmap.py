@@ -40,6 +40,7 @@ __all__ = [
     "functional_map_from_pointwise",
     "sampled_pointwise_map",
     "zoomout",
+    "sample_spacing",
     "uncovered_share",
 ]
 
@@ -428,14 +429,33 @@ def zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArra
     return c
 
 
+def sample_spacing(points: NDArray[np.float64], samples: NDArray[np.int64]) -> float:
+    """The spacing of evenly spread samples: the median distance (3-D) from each to its nearest
+    other sample, about ``sqrt(area / s)`` for ``s`` samples (no area needed).
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    samples : (s,) int64
+        s >= 2.
+
+    Returns
+    -------
+    float
+    """
+    pts = np.asarray(points, dtype=np.float64)[np.asarray(samples, dtype=np.int64)]
+    if pts.shape[0] < 2:
+        raise FunctionalMapError(f"a sample spacing needs >= 2 samples, got {pts.shape[0]}")
+    return float(np.median(cKDTree(pts).query(pts, k=2)[0][:, 1]))
+
+
 def uncovered_share(target_points: NDArray[np.float64], target_samples: NDArray[np.int64],
-                    images: NDArray[np.int64]) -> float:
+                    images: NDArray[np.int64], spacing: float | None = None) -> float:
     """Share of the target samples that no image of the map comes near: how far a map is from
     onto. A region sent onto its twin leaves the twin's own image region uncovered.
 
-    A target sample is covered when an image lies within one sample spacing of it (3-D), the
-    spacing being sqrt(area / s) for ``s`` evenly spread samples, estimated here from the
-    samples' nearest-neighbour distances (median), so no area is needed.
+    A target sample is covered when an image lies within one sample spacing of it (3-D,
+    :func:`sample_spacing`).
 
     Parameters
     ----------
@@ -444,6 +464,9 @@ def uncovered_share(target_points: NDArray[np.float64], target_samples: NDArray[
         Evenly spread target vertices (:func:`grid_sample`), s >= 2.
     images : (q,) int64
         Target vertices the map reaches (for instance the images of the source samples).
+    spacing : float, optional
+        :func:`sample_spacing` of the target samples, to judge several maps without
+        recomputing it.
 
     Returns
     -------
@@ -455,6 +478,7 @@ def uncovered_share(target_points: NDArray[np.float64], target_samples: NDArray[
     img = np.asarray(images, dtype=np.int64)
     if smp.size < 2 or img.size == 0:
         raise FunctionalMapError(f"uncovered_share needs >= 2 target samples and >= 1 image, got {smp.size} and {img.size}")
-    spacing = float(np.median(cKDTree(pts[smp]).query(pts[smp], k=2)[0][:, 1]))
+    if spacing is None:
+        spacing = sample_spacing(pts, smp)
     dist, _ = cKDTree(pts[np.unique(img)]).query(pts[smp])
     return float(np.mean(dist > spacing))

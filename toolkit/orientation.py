@@ -37,6 +37,7 @@ __all__ = [
     "triple_table",
     "orientation_channels",
     "MAP_NEIGHBOURS",
+    "sample_triangles",
     "map_orientation",
 ]
 
@@ -312,9 +313,56 @@ sqrt(area), wide enough that the images of a triangle rarely coincide and small 
 inside a leg or a finger."""
 
 
+def sample_triangles(points: ArrayLike, normals: ArrayLike, samples: ArrayLike,
+                     n_neighbours: int = MAP_NEIGHBOURS) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The source side of :func:`map_orientation`, which does not depend on the map: each
+    sample's nearest samples and the signed areas of the triangles they make with it.
+
+    Parameters
+    ----------
+    points : (n, 3) array_like of float
+    normals : (n, 3) array_like of float
+        Outward unit normals.
+    samples : (s,) array_like of int
+        At least 3 vertices.
+    n_neighbours : int
+        Neighbouring samples per sample (>= 2).
+
+    Returns
+    -------
+    neighbours : (s, k) int64
+        Positions in ``samples`` of each sample's ``k = min(n_neighbours, s - 1)`` nearest
+        other samples (3-D).
+    areas : (s, k (k - 1) / 2) float64
+        Signed areas against the normal at the sample, one per pair of neighbours.
+    """
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(points, dtype=np.float64)
+    n = np.asarray(normals, dtype=np.float64)
+    smp = np.asarray(samples, dtype=np.int64).reshape(-1)
+    if smp.size < 3:
+        raise OrientationError(f"at least 3 samples are needed, got {smp.size}")
+    k = int(min(max(n_neighbours, 2), smp.size - 1))
+    _, neigh = cKDTree(x[smp]).query(x[smp], k=k + 1)
+    neigh = np.asarray(neigh, dtype=np.int64)[:, 1:]                  # (s, k), itself left out
+    return neigh, _signed_areas(x, n, smp, smp[neigh])
+
+
+def _signed_areas(points: NDArray[np.float64], normals: NDArray[np.float64], centre: NDArray[np.int64],
+                  ring: NDArray[np.int64]) -> NDArray[np.float64]:
+    """(s, pairs): signed areas of the triangles (centre, ring[p], ring[q]), p < q, against the
+    normal at the centre."""
+    iu, ju = np.triu_indices(ring.shape[1], 1)
+    d = points[ring] - points[centre][:, None, :]                     # (s, k, 3)
+    cross = np.cross(d[:, iu], d[:, ju])                              # (s, pairs, 3)
+    return np.einsum("spi,si->sp", cross, normals[centre])
+
+
 def map_orientation(source_points: ArrayLike, source_normals: ArrayLike, target_points: ArrayLike,
                     target_normals: ArrayLike, samples: ArrayLike, images: ArrayLike,
-                    n_neighbours: int = MAP_NEIGHBOURS) -> NDArray[np.float64]:
+                    n_neighbours: int = MAP_NEIGHBOURS, *,
+                    source_side: tuple[NDArray[np.int64], NDArray[np.float64]] | None = None) -> NDArray[np.float64]:
     """How much a point-to-point map keeps the surface's orientation around each sample.
 
     For a sample ``s`` and two of its nearest samples ``p, q`` (3-D neighbours among the
@@ -341,34 +389,25 @@ def map_orientation(source_points: ArrayLike, source_normals: ArrayLike, target_
         Their target vertices under the map.
     n_neighbours : int
         Neighbouring samples per sample (>= 2).
+    source_side : tuple, optional
+        :func:`sample_triangles` of the same samples, to score several maps of them without
+        recomputing it (``n_neighbours`` is then read from it).
 
     Returns
     -------
     (s,) float64
     """
-    from scipy.spatial import cKDTree
-
-    xa = np.asarray(source_points, dtype=np.float64)
-    na = np.asarray(source_normals, dtype=np.float64)
     xb = np.asarray(target_points, dtype=np.float64)
     nb = np.asarray(target_normals, dtype=np.float64)
     smp = np.asarray(samples, dtype=np.int64).reshape(-1)
     img = np.asarray(images, dtype=np.int64).reshape(-1)
     if smp.size != img.size or smp.size < 3:
         raise OrientationError(f"samples and images must have one equal length >= 3, got {smp.size} and {img.size}")
-    k = int(min(max(n_neighbours, 2), smp.size - 1))
-    _, neigh = cKDTree(xa[smp]).query(xa[smp], k=k + 1)
-    neigh = np.asarray(neigh)[:, 1:]                                  # (s, k), itself left out
-    iu, ju = np.triu_indices(k, 1)
-
-    def signed_areas(points: NDArray[np.float64], normals: NDArray[np.float64],
-                     centre: NDArray[np.int64], ring: NDArray[np.int64]) -> NDArray[np.float64]:
-        d = points[ring] - points[centre][:, None, :]                 # (s, k, 3)
-        cross = np.cross(d[:, iu], d[:, ju])                          # (s, pairs, 3)
-        return np.einsum("spi,si->sp", cross, normals[centre])
-
-    a_src = signed_areas(xa, na, smp, smp[neigh])
-    a_tgt = signed_areas(xb, nb, img, img[neigh])
+    neigh, a_src = source_side if source_side is not None else sample_triangles(source_points, source_normals,
+                                                                              smp, n_neighbours)
+    if neigh.shape[0] != smp.size:
+        raise OrientationError(f"source_side is for {neigh.shape[0]} samples, got {smp.size}")
+    a_tgt = _signed_areas(xb, nb, img, img[neigh])
     den = np.sum(np.abs(a_src * a_tgt), axis=1)
     num = np.sum(a_src * a_tgt, axis=1)
     return np.divide(num, den, out=np.zeros_like(num), where=den > 0)

@@ -166,7 +166,8 @@ def in_target_units(source: PreparedShape, target: PreparedShape, ratio: float, 
     length = math.sqrt(ratio)
     region, point = source.region_descriptors, source.point_descriptors
     if descriptors:
-        lam, phi, idx = source.spectrum.eigenvalues, source.spectrum.eigenvectors, source.keypoints.indices
+        spec = source.descriptor_spectrum
+        lam, phi, idx = spec.eigenvalues, spec.eigenvectors, source.keypoints.indices
         region = rescaled_descriptors(region, target.region_descriptors, lam, phi, idx, ratio, region_variance)
         point = rescaled_descriptors(point, target.point_descriptors, lam, phi, idx, ratio, point_variance)
     tree = _rescaled_tree(source.tree, length, region.values)

@@ -232,7 +232,9 @@ class Pipeline:
                     work, to_original = comp.mesh, to_original[comp.to_input]
         work = _unit_area(work)  # again: decimation and repair change the area a little
         with _timed(timings, "spectrum"):
-            spectrum = eigenpairs(work.vertices, work.faces, cfg["spectrum"]["n_eigenpairs"])
+            n_desc = cfg["spectrum"]["n_eigenpairs"]
+            basis = eigenpairs(work.vertices, work.faces, max(n_desc, cfg["spectrum"]["refine_eigenpairs"]))
+            spectrum = basis.truncated(n_desc)  # descriptors and spectral distances: the first n_eigenpairs
         with _timed(timings, "keypoints"):
             keypoints = self._plugins["keypoints"].detect(work)
         n_detected = len(keypoints)
@@ -285,10 +287,11 @@ class Pipeline:
                 "at the root, so the whole shape is matched as one leaf (one flat IQP)"
             )
         return PreparedShape(
-            original=original, mesh=work, to_original=to_original, scale=scale, spectrum=spectrum,
+            original=original, mesh=work, to_original=to_original, scale=scale, spectrum=basis,
             keypoints=keypoints, geodesics=geodesics, region_descriptors=region, point_descriptors=point,
             tree=tree, n_detected=n_detected, config_digest=self.prepare_digest, version=__version__,
             warnings=tuple(warnings), timings=timings, directions=directions, normals=normals,
+            n_descriptor_eigenpairs=spectrum.k,
         )
 
     # -- cache ---------------------------------------------------------------------------------

@@ -45,6 +45,8 @@ class PreparedShape:
         sqrt(area) of the working mesh before scaling: multiply normalised distances by it to
         get the user's units.
     spectrum : Spectrum
+        Every prepared eigenpair (``[spectrum] n_eigenpairs`` or ``refine_eigenpairs``, whichever
+        is larger): the refiners' basis.
         Laplace-Beltrami eigenpairs of the working mesh.
     keypoints : Keypoints
         Keypoints on the working mesh that survived the density filter.
@@ -91,6 +93,7 @@ class PreparedShape:
     timings: Mapping[str, float] = field(default_factory=dict)
     directions: NDArray[np.float64] | None = None
     normals: NDArray[np.float64] | None = None
+    n_descriptor_eigenpairs: int = 0
 
     def __post_init__(self) -> None:
         set_frozen(self, "to_original", readonly(self.to_original, np.int64))
@@ -112,6 +115,12 @@ class PreparedShape:
                     f"directions must be ({k}, {k}, 3) and normals ({k}, 3), got "
                     f"{self.directions.shape} and {self.normals.shape}"  # type: ignore[union-attr]  # numpy/matplotlib stubs are stricter than the code needs
                 )
+
+    @property
+    def descriptor_spectrum(self) -> Spectrum:
+        """The eigenpairs the descriptors and spectral distances were computed from: the first
+        ``n_descriptor_eigenpairs`` of :attr:`spectrum` (all of them when that is 0)."""
+        return self.spectrum.truncated(self.n_descriptor_eigenpairs or self.spectrum.k)
 
     @property
     def has_orientation(self) -> bool:
@@ -148,6 +157,7 @@ class PreparedShape:
             "format": FORMAT_VERSION, "version": self.version, "config_digest": self.config_digest,
             "scale": self.scale, "n_detected": self.n_detected, "warnings": list(self.warnings),
             "timings": dict(self.timings), "tree": self.tree.to_dict(),
+            "n_descriptor_eigenpairs": self.n_descriptor_eigenpairs,
             "region_descriptor": self.region_descriptors.name,
             "point_descriptor": self.point_descriptors.name,
         }
@@ -223,6 +233,7 @@ class PreparedShape:
                 n_detected=int(meta["n_detected"]), config_digest=str(meta["config_digest"]),
                 version=str(meta["version"]), warnings=tuple(meta.get("warnings", ())),
                 timings=meta.get("timings", {}),
+                n_descriptor_eigenpairs=int(meta.get("n_descriptor_eigenpairs", 0)),
                 directions=data.get("directions"), normals=data.get("normals"),
             )
         except PreparedShapeError:

@@ -90,6 +90,12 @@ class Spectrum:
         """Number of eigenpairs."""
         return int(self.eigenvalues.size)
 
+    def truncated(self, k: int) -> "Spectrum":
+        """The first ``min(k, self.k)`` eigenpairs (``self`` when that is all of them)."""
+        if k >= self.k:
+            return self
+        return Spectrum(self.eigenvalues[:k], self.eigenvectors[:, :k], self.mass)
+
 
 @dataclass(frozen=True, eq=False)
 class Descriptors:
