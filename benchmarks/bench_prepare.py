@@ -3,7 +3,8 @@
 Run: ``.venv/bin/python benchmarks/bench_prepare.py [--sizes 5000 10000 20000 50000] [--raw] [--repeat 2]``.
 Issue 13's goals: ``prepare`` of a 10k-vertex shape <= 1.5x its own eigenpair solve (the
 ``spectrum`` stage, the floor), a 28k-vertex input (TOSCA cat0, ``--raw``) <= 2x; the column
-``total / spectrum`` is that ratio, measured in the same run. Each input is prepared from a
+``total / spectrum`` is that ratio, measured in the same run (``spectrum``: the descriptors' 100
+eigenpairs; ``refine_basis``: the refiner's 60 more, by :func:`hiercorr.spectral.extend_spectrum`). Each input is prepared from a
 fresh copy of its mesh (no cached edges or components carried over); ``--repeat`` prepares
 every input that many times in turn, one row each.
 """
@@ -28,7 +29,7 @@ def main() -> None:
     args = ap.parse_args()
     base = baseline_seconds()
     print(f"baseline (sparse LU of a 100x100 Poisson grid): {base * 1e3:.2f} ms\n")
-    stages = ["clean", "simplify", "repair", "spectrum", "keypoints", "geodesics", "density", "orientation",
+    stages = ["clean", "simplify", "repair", "spectrum", "refine_basis", "keypoints", "geodesics", "density", "orientation",
               "descriptors", "tree"]
     inputs = [(str(n), mesh_at(n), Pipeline({"preprocess": {"target_vertices": max(n, 100)}})) for n in args.sizes]
     if args.raw:
@@ -46,8 +47,10 @@ def main() -> None:
             total = time.perf_counter() - t0
             t = shape.timings
             rows.append([f"{mesh.n_vertices} ({label})", *[t.get(s, 0.0) / base for s in stages], total / base,
-                         total, total / max(t.get("spectrum", 0.0), 1e-12)])
-    print(table(["vertices", *[f"{s} /base" for s in stages], "total /base", "total s", "total / spectrum"], rows))
+                         total, total / max(t.get("spectrum", 0.0), 1e-12),
+                         (total - t.get("refine_basis", 0.0)) / max(t.get("spectrum", 0.0), 1e-12)])
+    print(table(["vertices", *[f"{s} /base" for s in stages], "total /base", "total s", "total / spectrum",
+                 "without refine_basis / spectrum"], rows))
 
 
 if __name__ == "__main__":

@@ -69,14 +69,15 @@ def test_save_load_round_trip(prepared, pipe, tmp_path):
 
 
 def test_refine_eigenpairs_extend_the_basis_without_changing_descriptors(prepared, demo):
-    """The refiner's extra eigenpairs come from the same eigensolve; the descriptors, computed
-    from the first n_eigenpairs, are those of a solve for n_eigenpairs alone."""
+    """The refiner's extra eigenpairs come from a second solve (extend_spectrum): the descriptors,
+    the keypoints and the tree are those of a preparation without them, to the last bit."""
     alone = Pipeline({**FAST, "spectrum": {"n_eigenpairs": 40, "refine_eigenpairs": 0}}).prepare(demo.target)
     assert alone.spectrum.k == alone.descriptor_spectrum.k == 40
-    assert np.allclose(alone.spectrum.eigenvalues, prepared.descriptor_spectrum.eigenvalues, rtol=1e-8, atol=1e-10)
+    assert np.array_equal(alone.spectrum.eigenvectors, prepared.descriptor_spectrum.eigenvectors)
     assert np.array_equal(prepared.descriptor_spectrum.eigenvectors, prepared.spectrum.eigenvectors[:, :40])
-    assert np.allclose(alone.region_descriptors.values, prepared.region_descriptors.values, rtol=1e-5, atol=1e-8)
-    assert np.allclose(alone.point_descriptors.values, prepared.point_descriptors.values, rtol=1e-5, atol=1e-8)
+    assert np.array_equal(alone.region_descriptors.values, prepared.region_descriptors.values)
+    assert np.array_equal(alone.point_descriptors.values, prepared.point_descriptors.values)
+    assert alone.tree.summary() == prepared.tree.summary()
 
 
 def test_load_refuses_other_version_config_and_corrupt_files(prepared, tmp_path):

@@ -259,3 +259,43 @@ def test_bad_arpack_settings_raise() -> None:
     for kwargs in ({"ncv": 1}, {"ncv": 2.5}, {"tol": -1.0}, {"tol": float("nan")}):
         with pytest.raises(ConfigError):
             eigenpairs(v, f, 4, **kwargs)
+
+
+def _same_span(a: np.ndarray, b: np.ndarray, mass: np.ndarray) -> float:
+    """Smallest cosine of the principal angles between two M-orthonormal bases of equal size."""
+    return float(np.linalg.svd(a.T @ (mass[:, None] * b), compute_uv=False).min())
+
+
+@pytest.mark.parametrize("k0, k", [(16, 30), (20, 40)])
+def test_extend_spectrum_is_the_larger_solve(sphere_spectrum, k0: int, k: int) -> None:
+    """Spectrum slicing gives the eigenpairs of one solve for k: the same eigenvalues, the same
+    eigenspaces, the given eigenpairs untouched. On the sphere (multiplicities 2l + 1), k0 = 20
+    cuts the l = 4 eigenvalue (indices 16-24) between the two solves."""
+    v, f, _ = sphere_spectrum
+    first = eigenpairs(v, f, k0)
+    ext = spectral.extend_spectrum(v, f, first, k)
+    full = eigenpairs(v, f, k)
+    assert ext.k == k
+    np.testing.assert_array_equal(ext.eigenvectors[:, :k0], first.eigenvectors)
+    np.testing.assert_array_equal(ext.eigenvalues[:k0], first.eigenvalues)
+    np.testing.assert_allclose(ext.eigenvalues, full.eigenvalues, rtol=1e-8, atol=1e-9)
+    phi, mass = ext.eigenvectors, ext.mass
+    np.testing.assert_allclose(phi.T @ (mass[:, None] * phi), np.eye(k), atol=1e-9)
+    L = cotangent_laplacian(v, f)
+    resid = L @ phi - (mass[:, None] * phi) * ext.eigenvalues
+    assert np.abs(resid).max() < 1e-7 * np.abs(L.diagonal()).max()
+    # whole eigenspaces: the extended basis spans what the single solve spans (l = 5 ends at 35)
+    top = int(np.searchsorted(full.eigenvalues, full.eigenvalues[-1] * (1 - 1e-6)))
+    assert _same_span(phi[:, :top], full.eigenvectors[:, :top], mass) > 1 - 1e-8
+
+
+def test_extend_spectrum_edge_cases(sphere_spectrum) -> None:
+    v, f, s = sphere_spectrum
+    assert spectral.extend_spectrum(v, f, s, 10) is s and spectral.extend_spectrum(v, f, s, s.k) is s
+    with pytest.raises(SpectralError, match="vertices"):
+        spectral.extend_spectrum(*icosphere(3), s, 30)
+    small_v, small_f = random_hull(5, n=200)       # the dense path
+    few = eigenpairs(small_v, small_f, 6)
+    more = spectral.extend_spectrum(small_v, small_f, few, 12)
+    np.testing.assert_allclose(more.eigenvalues, eigenpairs(small_v, small_f, 12).eigenvalues, rtol=1e-8, atol=1e-10)
+    np.testing.assert_array_equal(more.eigenvectors[:, :6], few.eigenvectors)

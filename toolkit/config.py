@@ -81,8 +81,8 @@ CORE_DEFAULTS: dict[str, dict[str, Any]] = {
 """Core settings. ``target_vertices``: simplify to about this many vertices (Section 5.1:
 10,000). ``n_eigenpairs``: Laplace-Beltrami eigenpairs for HKS/WKS (and spectral distances).
 ``refine_eigenpairs``: eigenpairs kept for the dense refinement (its last ZoomOut steps reach
-them; computed in the same eigensolve when larger than ``n_eigenpairs``; docs/paper-reading.md,
-"Issue 12, fifth session"). ``density.cutoff``: the
+them; the ones above ``n_eigenpairs`` come from a second, sliced solve,
+:func:`hiercorr.spectral.extend_spectrum`; docs/paper-reading.md, "Issue 12, fifth session"). ``density.cutoff``: the
 density filter's cut-off (Eq. 1), a number or ``"auto"`` (the rule of
 :func:`hiercorr.density.density_cutoff`). ``leaf_area``: a node whose patch is smaller than
 this fraction of the shape is a leaf (Algorithm 1, line 3). ``plugins.disable``: plugin names

@@ -192,7 +192,7 @@ class Pipeline:
         from .density import density_cutoff, density_filter, keypoint_density
         from .preprocess import clean_mesh, largest_component, simplify_mesh
         from .repair import make_manifold
-        from .spectral import eigenpairs
+        from .spectral import eigenpairs, extend_spectrum
 
         cfg = self.config
         timings: dict[str, float] = {}
@@ -232,9 +232,9 @@ class Pipeline:
                     work, to_original = comp.mesh, to_original[comp.to_input]
         work = _unit_area(work)  # again: decimation and repair change the area a little
         with _timed(timings, "spectrum"):
-            n_desc = cfg["spectrum"]["n_eigenpairs"]
-            basis = eigenpairs(work.vertices, work.faces, max(n_desc, cfg["spectrum"]["refine_eigenpairs"]))
-            spectrum = basis.truncated(n_desc)  # descriptors and spectral distances: the first n_eigenpairs
+            spectrum = eigenpairs(work.vertices, work.faces, cfg["spectrum"]["n_eigenpairs"])
+        with _timed(timings, "refine_basis"):  # the refiner's larger basis: a second, sliced solve
+            basis = extend_spectrum(work.vertices, work.faces, spectrum, cfg["spectrum"]["refine_eigenpairs"])
         with _timed(timings, "keypoints"):
             keypoints = self._plugins["keypoints"].detect(work)
         n_detected = len(keypoints)

@@ -27,6 +27,7 @@ from .results import Spectrum
 
 __all__ = [
     "SpectralError",
+    "extend_spectrum",
     "cotangent_laplacian",
     "mass_matrix",
     "eigenpairs",
@@ -289,3 +290,133 @@ def _eigsh_shift_invert(L: sp.csr_matrix, mass: NDArray[np.float64], k: int, *, 
     except spla.ArpackError as exc:
         raise SpectralError(f"ARPACK failed for k={k} on a mesh of {n} vertices: {exc}") from None
     return lam, phi
+
+
+def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k: int) -> Spectrum:
+    """The ``k`` smallest eigenpairs, given the first ``spectrum.k`` of them (spectrum slicing).
+
+    The eigenpairs above ``lambda_k0`` (``k0 = spectrum.k``) are found by a second shift-invert
+    solve centred in the range Weyl's law predicts for them (``lambda_j ~ j``: the shift at
+    ``lambda_k0 (1 + k / k0) / 2``), asking for ``1.3 (k - k0) + 10`` eigenpairs nearest the
+    shift, so that the window reaches below ``lambda_k0``; only those in the inner 80% of its
+    reach above the shift are kept (a Krylov solve finds the copies of a repeated eigenvalue at
+    the window's edge last). Its eigenvectors that lie in the span
+    of the given ones (the overlap) are recognised by their M-projection and dropped, by groups
+    of equal eigenvalues so that a repeated eigenvalue split between the two solves is handled;
+    the overlap also proves that no eigenpair between the two windows is missed. Without an
+    overlap, or with too few eigenpairs inside (Weyl's law off for this mesh), the window is
+    widened, and after three tries
+    everything is solved at once. On a 10k-vertex mesh, 100 -> 160 costs about 0.75x the first
+    solve, against about 2.3x for solving for 160 again (docs/paper-reading.md, "Issue 12,
+    fifth session"). The first ``k0`` eigenpairs are returned unchanged (the same arrays), so
+    descriptors computed from them do not move.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+    faces : (m, 3) array_like of int
+    spectrum : Spectrum
+        The first eigenpairs of this mesh, as :func:`eigenpairs` returns them.
+    k : int
+        Eigenpairs wanted (clamped to ``n - 1``); ``k <= spectrum.k`` (0 included) returns
+        ``spectrum``.
+
+    Returns
+    -------
+    Spectrum
+        ``k`` eigenpairs, the first ``spectrum.k`` those given, the others M-orthonormal to
+        them and to each other, each column's largest-magnitude entry positive.
+
+    Raises
+    ------
+    SpectralError
+        As :func:`eigenpairs`; or if ``spectrum`` does not belong to this mesh.
+    """
+    k = check_int("extend_spectrum", "k", k, low=0)
+    v, f = _check_arrays(vertices, faces)
+    n, k0 = v.shape[0], spectrum.k
+    k = min(k, n - 1)
+    if k <= k0:
+        return spectrum
+    if spectrum.eigenvectors.shape[0] != n:
+        raise SpectralError(f"the spectrum has {spectrum.eigenvectors.shape[0]} vertices, the mesh {n}")
+    phi0, mass, top = spectrum.eigenvectors, spectrum.mass, float(spectrum.eigenvalues[-1])
+    if n <= DENSE_MAX_VERTICES or top <= 0.0:
+        full = eigenpairs(v, f, k)
+        return _appended(spectrum, full.eigenvalues[k0:], full.eigenvectors[:, k0:])
+    L = cotangent_laplacian(v, f)
+    extra = k - k0
+    with threadpool_limits(limits=1):
+        for attempt in range(3):
+            want = min(int((1.3 + 0.5 * attempt) * extra) + 10, n - 2)
+            sigma = top * (1.0 + k / k0) / 2.0
+            lam, phi = _eigsh_near(L, mass, sigma, want)
+            new_lam, new_phi, overlap = _outside_span(lam, phi, phi0, mass, top)
+            # Krylov solves find the copies of a repeated eigenvalue at a window's edge last:
+            # trust only the inner 80% of the window's reach above the shift
+            inner = new_lam < sigma + 0.8 * float(np.max(np.abs(lam - sigma)))
+            new_lam, new_phi = new_lam[inner], new_phi[:, inner]
+            if overlap and new_lam.size >= extra:
+                new_phi = _fix_signs(new_phi[:, :extra])
+                return _appended(spectrum, new_lam[:extra], new_phi)
+            log.debug("extend_spectrum: window %d at sigma %.4g: overlap %s, %d new of %d; widening",
+                      want, sigma, overlap, new_lam.size, extra)
+    full = eigenpairs(v, f, k)
+    lam, phi = full.eigenvalues, full.eigenvectors
+    new_lam, new_phi, _ = _outside_span(lam, phi, phi0, mass, top)
+    return _appended(spectrum, new_lam[:extra], _fix_signs(new_phi[:, :extra]))
+
+
+def _eigsh_near(L: sp.csr_matrix, mass: NDArray[np.float64], sigma: float,
+                count: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The ``count`` eigenpairs of ``L phi = lambda M phi`` nearest ``sigma`` (shift-invert)."""
+    n = L.shape[0]
+    M = sp.diags(mass).tocsc()
+    try:
+        lu = spla.splu((L - sigma * M).tocsc())
+    except RuntimeError as exc:
+        raise SpectralError(f"L - sigma M (sigma={sigma:.3g}) could not be factorised: {exc}") from None
+    op_inv = spla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
+    v0 = np.random.default_rng(1).standard_normal(n)
+    try:
+        lam, phi = spla.eigsh(L, k=count, M=M, sigma=sigma, which="LM", v0=v0, OPinv=op_inv,
+                               ncv=min(max(default_ncv(count), count + 1), n - 1), tol=ARPACK_TOL)
+    except (spla.ArpackNoConvergence, spla.ArpackError) as exc:
+        raise SpectralError(f"ARPACK failed for {count} eigenpairs near {sigma:.4g} ({n} vertices): {exc}") from None
+    order = np.argsort(lam, kind="stable")
+    return lam[order], phi[:, order]
+
+
+def _outside_span(lam: NDArray[np.float64], phi: NDArray[np.float64], phi0: NDArray[np.float64],
+                  mass: NDArray[np.float64], top: float) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
+    """The eigenpairs of ``(lam, phi)`` outside the span of ``phi0``, ascending, and whether any
+    was inside it (the windows overlap). Equal eigenvalues (relative 1e-8) form one group, whose
+    part outside the span is taken as a whole (a repeated eigenvalue split between two solves)."""
+    resid = phi - phi0 @ (phi0.T @ (mass[:, None] * phi))
+    out_lam: list[float] = []
+    out_phi: list[NDArray[np.float64]] = []
+    overlap = bool(lam.size) and float(lam[0]) <= top * (1.0 + 1e-8)
+    start = 0
+    while start < lam.size:
+        stop = start + 1
+        while stop < lam.size and lam[stop] - lam[start] <= 1e-8 * max(abs(float(lam[start])), 1e-12):
+            stop += 1
+        block = resid[:, start:stop]
+        gram = block.T @ (mass[:, None] * block)
+        w, q = np.linalg.eigh(gram)
+        fresh = w > 0.25                      # inside the span: ~0; outside: ~1
+        if int(fresh.sum()) < stop - start:
+            overlap = True
+        for j in np.flatnonzero(fresh):
+            out_lam.append(float(np.mean(lam[start:stop])))
+            out_phi.append(block @ q[:, j] / np.sqrt(w[j]))
+        start = stop
+    if not out_lam:
+        return np.zeros(0), np.zeros((phi.shape[0], 0)), overlap
+    return np.asarray(out_lam), _m_orthonormalise(np.stack(out_phi, axis=1), mass), overlap
+
+
+def _appended(spectrum: Spectrum, lam: NDArray[np.float64], phi: NDArray[np.float64]) -> Spectrum:
+    """``spectrum`` followed by the eigenpairs ``(lam, phi)``."""
+    return Spectrum(eigenvalues=np.concatenate([spectrum.eigenvalues, np.clip(lam, 0.0, None)]),
+                    eigenvectors=np.concatenate([spectrum.eigenvectors, phi], axis=1), mass=spectrum.mass)
