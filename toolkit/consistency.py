@@ -25,12 +25,14 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
+from . import consistency_compiled as compiled
 from .errors import SolverError
 from .orientation import triple_table
 
@@ -134,19 +136,52 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
     s, t = np.asarray(src, dtype=np.int64).reshape(-1), np.asarray(tgt, dtype=np.int64).reshape(-1)
     _check(gs, gt, s, t)
     m = s.size
+    tab = triple_tables(frames_s, frames_t, triples)
+    if _compiled():  # the same numbers, one selection per pair (issue 13, fifth part)
+        return compiled.consensus(gs, gt, *(tab if tab is not None else (None, None)), s, t, quantile)
     geo = np.zeros(m)
     ori = np.zeros(m)
     if m >= 2:
         diff = np.abs(gs[np.ix_(s, s)] - gt[np.ix_(t, t)])
         geo = np.quantile(diff[~np.eye(m, dtype=bool)].reshape(m, m - 1), quantile, axis=1)  # l != k
-    tab = triple_tables(frames_s, frames_t, triples)
     if m >= 3 and tab is not None:
-        i1, i2 = np.triu_indices(m, k=1)
+        i1, i2 = _upper(m)
         d = np.abs(tab[0][s[:, None], s[i1], s[i2]] - tab[1][t[:, None], t[i1], t[i2]])  # (m, P)
-        k = np.arange(m)[:, None]
-        sel = (i1[None, :] != k) & (i2[None, :] != k)  # (m, P): triangles without pair k
-        ori = np.quantile(d[sel].reshape(m, -1), quantile, axis=1)
+        ori = np.quantile(d[_without_own(m)].reshape(m, -1), quantile, axis=1)
     return geo, ori
+
+
+def _compiled() -> bool:
+    """Whether the compiled kernels of :mod:`hiercorr.consistency_compiled` are used."""
+    return compiled.available()
+
+
+@lru_cache(maxsize=256)
+def _upper_cached(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    i1, i2 = np.triu_indices(n, k=1)
+    i1.setflags(write=False)
+    i2.setflags(write=False)
+    return i1, i2
+
+
+def _upper(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """``np.triu_indices(n, k=1)``, read-only and computed once per ``n`` (the greedy step and
+    the re-matching asked for the same few sizes thousands of times a match, issue 13)."""
+    return _upper_cached(int(n))
+
+
+@lru_cache(maxsize=64)
+def _without_own_cached(m: int) -> NDArray[np.bool_]:
+    i1, i2 = _upper(m)
+    k = np.arange(m)[:, None]
+    sel = (i1[None, :] != k) & (i2[None, :] != k)
+    sel.setflags(write=False)
+    return sel
+
+
+def _without_own(m: int) -> NDArray[np.bool_]:
+    """(m, C(m, 2)) bool: for each pair k, the triangles (l < l') of :func:`_upper` without it."""
+    return _without_own_cached(int(m))
 
 
 def _greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], vec: NDArray[np.float64],
@@ -163,7 +198,7 @@ def _greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], vec: NDArray[n
             continue
         if tab is not None and len(chosen) >= 2:
             c = np.asarray(chosen[:n_check])
-            i1, i2 = np.triu_indices(c.size, k=1)
+            i1, i2 = _upper(c.size)
             ts = tab[0][cand_s[a], cand_s[c[i1]], cand_s[c[i2]]]
             tt = tab[1][cand_t[a], cand_t[c[i1]], cand_t[c[i2]]]
             if float(np.abs(ts - tt).mean()) > max_orientation:
@@ -178,9 +213,11 @@ def _orientation_agreement(tab: Tables, s: NDArray[np.int64], t: NDArray[np.int6
     """Mean of T_s * T_t over all triples of the pairs: > 0 direct, < 0 a mirror image."""
     if s.size < 3:
         return 0.0
-    ts = tab[0].take(s, axis=0).take(s, axis=1).take(s, axis=2)
-    tt = tab[1].take(t, axis=0).take(t, axis=1).take(t, axis=2)
-    i, j = np.triu_indices(s.size, k=1)
+    if _compiled():  # the same products in the same order
+        return float(np.mean(compiled.agreement_products(tab[0], tab[1], s, t)))
+    ts = tab[0][np.ix_(s, s, s)]
+    tt = tab[1][np.ix_(t, t, t)]
+    i, j = _upper(s.size)
     upper = np.arange(s.size)[None, :] > j[:, None]  # (C(m, 2), m): the triples i < j < k
     return float(np.mean((ts[i, j] * tt[i, j])[upper]))
 
@@ -297,27 +334,44 @@ def rematch_costs(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], frames
     tab = triple_tables(frames_s, frames_t, triples)
     if tab is None or anchors_s.size < 2:
         return geo, ori
-    for a, i in enumerate(rows):
-        d = geo_s[i, anchors_s]
-        near = np.lexsort((anchors_s, np.round(d, 9)))[: max(n_near, 2)]
-        i1, i2 = np.triu_indices(near.size, k=1)
-        p1, p2 = near[i1], near[i2]
-        ts = tab[0][i, anchors_s[p1], anchors_s[p2]]  # (p,)
-        tt = tab[1][cols[:, None], anchors_t[p1][None, :], anchors_t[p2][None, :]]  # (m, p)
-        ori[a] = np.abs(tt - ts[None, :]).mean(axis=1)
-    return geo, ori
+    # every row at once: its n_near anchors nearest on the source (ties by anchor index), the
+    # pairs of them, and the (n, m, p) distortions, reduced along p as row by row before
+    d = np.round(geo_s[np.ix_(rows, anchors_s)], 9)  # (n, a)
+    near = np.lexsort((np.broadcast_to(anchors_s, d.shape), d), axis=-1)[:, : max(n_near, 2)]
+    i1, i2 = _upper(near.shape[1])
+    p1, p2 = anchors_s[near[:, i1]], anchors_s[near[:, i2]]  # (n, p) source anchors
+    q1, q2 = anchors_t[near[:, i1]], anchors_t[near[:, i2]]  # (n, p) their target partners
+    if _compiled():
+        dist = compiled.rematch_orientation(tab[0], tab[1], rows, cols, p1, p2, q1, q2)
+    else:
+        ts = tab[0][rows[:, None], p1, p2]  # (n, p)
+        tt = tab[1][cols[None, :, None], q1[:, None, :], q2[:, None, :]]  # (n, m, p)
+        # C order before the reduction: numpy's gather lays (n, m, p) out with n fastest, and
+        # a mean over a strided axis sums in another order than the contiguous rows of before
+        dist = np.ascontiguousarray(np.abs(tt - ts[:, None, :]))
+    return geo, dist.mean(axis=2)
 
 
-def _candidates(ds: NDArray[np.float64], dt: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64],
-                n_descriptor: int, scale: float) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+def _descriptor_distances(ds: NDArray[np.float64], dt: NDArray[np.float64], scale: float) -> NDArray[np.float64]:
+    """(k_s, k_t): ``||ds[i] - dt[j]|| / scale``, once a match: the seed candidates and every
+    re-matching round read it (the rounds' rows x cols blocks of it are, to the bit, what they
+    computed for themselves before issue 13's fifth part)."""
+    out = np.empty((ds.shape[0], dt.shape[0]))
+    rows = max(1, 32768 // max(dt.size, 1))  # blocks of <= 256 kB: a (k_s, k_t, d) temporary is ~7 MB
+    for i in range(0, ds.shape[0], rows):  # each entry is reduced along d exactly as in one block
+        out[i:i + rows] = np.linalg.norm(ds[i:i + rows, None, :] - dt[None, :, :], axis=2)
+    return out / float(scale)
+
+
+def _candidates(d: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64],
+                n_descriptor: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
     """The matcher's pairs (prior 1) and each source keypoint's nearest targets by descriptor
-    (prior ``exp(-distance / scale) / 2``)."""
+    (prior ``exp(-distance / scale) / 2``; ``d`` from :func:`_descriptor_distances`)."""
     pairs = {(int(a), int(b)): 1.0 for a, b in zip(s, t)}
-    if n_descriptor > 0 and ds.shape[0] and dt.shape[0]:
-        d = np.linalg.norm(ds[:, None, :] - dt[None, :, :], axis=2) / float(scale)
-        k = min(int(n_descriptor), dt.shape[0])
+    if n_descriptor > 0 and d.shape[0] and d.shape[1]:
+        k = min(int(n_descriptor), d.shape[1])
         near = np.argsort(d, axis=1, kind="stable")[:, :k]
-        for i in range(ds.shape[0]):
+        for i in range(d.shape[0]):
             for j in near[i]:
                 pairs.setdefault((i, int(j)), 0.5 * float(np.exp(-d[i, j])))
     keys = sorted(pairs)
@@ -369,12 +423,17 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
     s, t = np.asarray(src, dtype=np.int64).reshape(-1), np.asarray(tgt, dtype=np.int64).reshape(-1)
     _check(gs, gt, s, t)
     tab = triple_tables(frames_s, frames_t, triples)  # every triple orientation, once
+    if ds.ndim != 2 or dt.ndim != 2 or ds.shape[0] != gs.shape[0] or dt.shape[0] != gt.shape[0] \
+            or ds.shape[1] != dt.shape[1]:
+        raise SolverError(f"descriptors must be (k_s, d) and (k_t, d) rows of the keypoints "
+                          f"({gs.shape[0]}, {gt.shape[0]}), got {ds.shape} and {dt.shape}")
+    dd = _descriptor_distances(ds, dt, scale)  # every descriptor distance, once
     hypotheses = [(s, t)]  # the matcher's own pairs ...
     if params.seeds:  # ... and the seed set of the spectral search
-        cand_s, cand_t, prior = _candidates(ds, dt, s, t, params.n_descriptor, scale)
+        cand_s, cand_t, prior = _candidates(dd, s, t, params.n_descriptor)
         hypotheses.append(consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior,
                                            params.max_geodesic, params.max_orientation, triples=tab))
-    outs = [out for out in (_grow(gs, gt, frames_s, frames_t, ds, dt, s, t, seed_s, seed_t, params, scale, tab)
+    outs = [out for out in (_grow(gs, gt, frames_s, frames_t, dd, s, t, seed_s, seed_t, params, tab)
                             for seed_s, seed_t in hypotheses) if out is not None]
     if not outs:  # too few pairs to form a consensus: leave the matcher's answer alone
         return s, t, np.ones(s.size, dtype=bool), np.zeros(s.size)
@@ -395,10 +454,11 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
 
 
 def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | None, frames_t: Frames | None,
-          ds: NDArray[np.float64], dt: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64],
-          seed_s: NDArray[np.int64], seed_t: NDArray[np.int64], params: ConsistencyParams, scale: float,
+          dd: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64],
+          seed_s: NDArray[np.int64], seed_t: NDArray[np.int64], params: ConsistencyParams,
           tab: Tables | None = None) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]] | None:
-    """Trust the seeds that agree with the others, then re-match the rest against them."""
+    """Trust the seeds that agree with the others, then re-match the rest against them (``dd``:
+    the scaled descriptor distances of :func:`_descriptor_distances`)."""
     if seed_s.size == 0:
         return None
     geo, ori = pair_consensus(gs, gt, frames_s, frames_t, seed_s, seed_t, params.quantile, triples=tab)
@@ -423,7 +483,7 @@ def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | N
         if rows.size == 0 or cols.size == 0:
             break
         g, o = rematch_costs(gs, gt, frames_s, frames_t, rows, cols, out_s, out_t, params.n_near, triples=tab)
-        desc = np.linalg.norm(ds[rows][:, None, :] - dt[cols][None, :, :], axis=2) / float(scale)
+        desc = dd[np.ix_(rows, cols)]
         c = g + params.orientation_weight * o + params.descriptor_weight * desc
         r, k = linear_sum_assignment(c)
         ok = (g[r, k] <= params.max_geodesic) & (o[r, k] <= params.max_orientation)

@@ -1,0 +1,210 @@
+"""Compiled kernels of the consistency step (numba): the reads of the triple tables and the
+per-pair quantiles that :mod:`hiercorr.consistency` spent most of its time in (issue 13, fifth
+part).
+
+Each kernel gives the numbers of the numpy expression it stands for to the last bit (the same
+table entries, the same differences, the same order where an order matters), so the step's
+answers do not depend on whether numba is there: :mod:`hiercorr.consistency` calls them when
+:func:`available` is True and keeps its numpy expressions otherwise
+(``tests/test_consistency_compiled.py`` pins both on real and random inputs).
+
+* :func:`consensus` is ``pair_consensus``'s two quantiles: of ``|g_s[s_k, s_l] - g_t[t_k, t_l]|``
+  over ``l != k`` and of ``|T_s(s_k, s_l, s_l') - T_t(t_k, t_l, t_l')|`` over ``l < l'`` both
+  ``!= k``, with numpy's default (``"linear"``) quantile rule written out (a selection per row
+  instead of ``np.quantile``'s partition along a strided axis);
+* :func:`agreement_products` is ``_orientation_agreement``'s ``T_s T_t`` over the triples
+  ``i < j < k`` in lexicographic order (numpy takes their mean, so the sum's order is numpy's);
+* :func:`rematch_orientation` is ``rematch_costs``'s ``(n, m, p)`` distortions against pairs of
+  the nearest anchors (numpy takes the mean over ``p``).
+
+numba is imported and the kernels wrapped on the first :func:`available` (as in
+:mod:`hiercorr.qap_compiled`); a first compile takes a few seconds once per installation
+(numba's on-disk cache).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["available", "disable", "consensus", "agreement_products", "rematch_orientation"]
+
+log = logging.getLogger(__name__)
+
+_KERNELS = ("_select", "_quantile_of", "_consensus", "_agreement", "_rematch")
+_ready: list[bool] = []  # [] until the first available(); then [True] or [False]
+
+
+def available() -> bool:
+    """Whether the compiled kernels can be used (imports numba and wraps them on the first call)."""
+    if not _ready:
+        try:
+            import numba
+
+            for name in _KERNELS:  # callees first: a kernel's callees are wrapped when it compiles
+                globals()[name] = numba.njit(cache=True, nogil=True)(globals()[name])
+            _ready.append(True)
+        except Exception as exc:  # noqa: BLE001 - any failure means "no compiled path"
+            log.info("numba unavailable (%s): the consistency step uses numpy", exc)
+            _ready.append(False)
+    return _ready[0]
+
+
+def disable(reason: str) -> None:
+    """Stop using the compiled kernels in this process."""
+    log.warning("compiled consistency kernels disabled (%s): using numpy", reason)
+    _ready[:] = [False]
+
+
+def _select(buf: NDArray[np.float64], n: int, k: int) -> None:
+    """Reorder ``buf[:n]`` (no NaN) so that ``buf[k]`` is its k-th smallest value, with nothing
+    larger before it and nothing smaller after it (Hoare's quickselect, median-of-three pivot;
+    the values found are the order statistics whatever the pivots)."""
+    lo, hi = 0, n - 1
+    while hi > lo:
+        mid = (lo + hi) // 2
+        if buf[mid] < buf[lo]:
+            buf[mid], buf[lo] = buf[lo], buf[mid]
+        if buf[hi] < buf[lo]:
+            buf[hi], buf[lo] = buf[lo], buf[hi]
+        if buf[hi] < buf[mid]:
+            buf[hi], buf[mid] = buf[mid], buf[hi]
+        pivot = buf[mid]
+        i, j = lo, hi
+        while i <= j:
+            while buf[i] < pivot:
+                i += 1
+            while buf[j] > pivot:
+                j -= 1
+            if i <= j:
+                buf[i], buf[j] = buf[j], buf[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return
+
+
+def _quantile_of(buf: NDArray[np.float64], n: int, q: float) -> float:
+    """``np.quantile(buf[:n], q)`` (method "linear", finite values): ``virtual = (n - 1) q``,
+    the order statistics ``a`` at ``floor(virtual)`` and ``b`` just above it, then numpy's
+    ``_lerp``: ``a + (b - a) g``, or ``b - (b - a) (1 - g)`` when ``g >= 0.5``. ``buf[:n]`` is
+    reordered."""
+    virtual = (n - 1) * q
+    prev = math.floor(virtual)
+    if virtual >= n - 1:  # numpy takes the last value (the maximum) for both
+        big = buf[0]
+        for i in range(1, n):
+            if buf[i] > big:
+                big = buf[i]
+        return big
+    k = int(prev)
+    _select(buf, n, k)
+    a = buf[k]
+    b = buf[k + 1]
+    for i in range(k + 2, n):  # the next order statistic: the least value above position k
+        if buf[i] < b:
+            b = buf[i]
+    gamma = virtual - prev
+    diff = b - a
+    if gamma >= 0.5:
+        return b - diff * (1 - gamma)
+    return a + diff * gamma
+
+
+def _consensus(gs: NDArray[np.float64], gt: NDArray[np.float64], tab_s: NDArray[np.float64],
+               tab_t: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64], q: float,
+               with_orientation: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    m = s.size
+    geo = np.zeros(m)
+    ori = np.zeros(m)
+    buf = np.empty(max(m * m, 1))
+    if m >= 2:
+        for k in range(m):
+            c = 0
+            nan = False
+            for l in range(m):
+                if l != k:
+                    v = abs(gs[s[k], s[l]] - gt[t[k], t[l]])
+                    nan |= v != v
+                    buf[c] = v
+                    c += 1
+            geo[k] = np.nan if nan else _quantile_of(buf, c, q)  # numpy: NaN for a row with one
+    if m >= 3 and with_orientation:
+        for k in range(m):
+            sk, tk = s[k], t[k]
+            c = 0
+            nan = False
+            for l in range(m):
+                if l == k:
+                    continue
+                for l2 in range(l + 1, m):
+                    if l2 != k:
+                        v = abs(tab_s[sk, s[l], s[l2]] - tab_t[tk, t[l], t[l2]])
+                        nan |= v != v
+                        buf[c] = v
+                        c += 1
+            ori[k] = np.nan if nan else _quantile_of(buf, c, q)
+    return geo, ori
+
+
+def consensus(gs: NDArray[np.float64], gt: NDArray[np.float64], tab_s: NDArray[np.float64] | None,
+              tab_t: NDArray[np.float64] | None, s: NDArray[np.int64], t: NDArray[np.int64],
+              q: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``pair_consensus``'s (M,) geodesic and orientation quantiles (orientation 0 without tables);
+    a row with a NaN distortion is NaN, as in ``np.quantile``."""
+    with_orientation = tab_s is not None and tab_t is not None
+    empty = np.zeros((1, 1, 1))
+    return _consensus(gs, gt, tab_s if with_orientation else empty, tab_t if with_orientation else empty,
+                      np.ascontiguousarray(s, dtype=np.int64), np.ascontiguousarray(t, dtype=np.int64),
+                      float(q), with_orientation)
+
+
+def _agreement(tab_s: NDArray[np.float64], tab_t: NDArray[np.float64], s: NDArray[np.int64],
+               t: NDArray[np.int64]) -> NDArray[np.float64]:
+    m = s.size
+    out = np.empty(m * (m - 1) * (m - 2) // 6)
+    c = 0
+    for i in range(m):
+        for j in range(i + 1, m):
+            for k in range(j + 1, m):
+                out[c] = tab_s[s[i], s[j], s[k]] * tab_t[t[i], t[j], t[k]]
+                c += 1
+    return out
+
+
+def agreement_products(tab_s: NDArray[np.float64], tab_t: NDArray[np.float64], s: NDArray[np.int64],
+                       t: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``T_s(s_i, s_j, s_k) T_t(t_i, t_j, t_k)`` for ``i < j < k`` in lexicographic order: (C(M, 3),)."""
+    return _agreement(tab_s, tab_t, np.ascontiguousarray(s, dtype=np.int64), np.ascontiguousarray(t, dtype=np.int64))
+
+
+def _rematch(tab_s: NDArray[np.float64], tab_t: NDArray[np.float64], rows: NDArray[np.int64],
+             cols: NDArray[np.int64], p1: NDArray[np.int64], p2: NDArray[np.int64], q1: NDArray[np.int64],
+             q2: NDArray[np.int64]) -> NDArray[np.float64]:
+    n, p = p1.shape
+    m = cols.size
+    out = np.empty((n, m, p))
+    for a in range(n):
+        i = rows[a]
+        for b in range(m):
+            j = cols[b]
+            for e in range(p):
+                out[a, b, e] = abs(tab_t[j, q1[a, e], q2[a, e]] - tab_s[i, p1[a, e], p2[a, e]])
+    return out
+
+
+def rematch_orientation(tab_s: NDArray[np.float64], tab_t: NDArray[np.float64], rows: NDArray[np.int64],
+                        cols: NDArray[np.int64], p1: NDArray[np.int64], p2: NDArray[np.int64],
+                        q1: NDArray[np.int64], q2: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``|T_t(cols[b], q1[a, e], q2[a, e]) - T_s(rows[a], p1[a, e], p2[a, e])|``: (n, m, p), C order."""
+    def c(x: NDArray[np.int64]) -> NDArray[np.int64]:
+        return np.ascontiguousarray(x, dtype=np.int64)
+    return _rematch(tab_s, tab_t, c(rows), c(cols), c(p1), c(p2), c(q1), c(q2))
+
