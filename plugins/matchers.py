@@ -6,10 +6,11 @@ Calibrated defaults and the experiment that chose them: docs/calibration.md.
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from hiercorr.consistency import ConsistencyParams
 from hiercorr.hookspecs import hookimpl
@@ -35,6 +36,19 @@ def _check_common(owner: str, leaf_alpha: float, leaf_beta: float, n_candidates:
     check_int(owner, "n_candidates", n_candidates, low=1)
     check_bool(owner, "normalize_descriptors", normalize_descriptors)
     check_float(owner, "max_distortion", max_distortion, low=0.0)
+
+
+_CONTROLLER: list[ThreadpoolController] = []  # made on the first match
+
+
+def _one_thread() -> AbstractContextManager[object]:
+    """``threadpoolctl.threadpool_limits(1)`` through one controller made on the first match:
+    ``threadpool_limits`` looks up the loaded native libraries on every call, ~1-3 ms a match
+    once numba and scipy are loaded (issue 13, fifth part). The BLAS libraries are loaded with
+    numpy and scipy, before any match."""
+    if not _CONTROLLER:
+        _CONTROLLER.append(ThreadpoolController())
+    return _CONTROLLER[0].limit(limits=1)
 
 
 def _frames(shape: "PreparedShape") -> Frames | None:
@@ -171,7 +185,7 @@ class HierarchicalMatcher:
         KeypointMatches
             Pairs as indices into ``source.keypoints`` and ``target.keypoints``.
         """
-        with threadpool_limits(1):  # small BLAS calls: threads only cost, worst on a loaded machine
+        with _one_thread():  # small BLAS calls: threads only cost, worst on a loaded machine
             return match_trees(source.tree, target.tree, source.geodesics, target.geodesics,
                                source.point_descriptors.values, target.point_descriptors.values,
                                source.region_descriptors.values, target.region_descriptors.values,
@@ -233,7 +247,7 @@ class FlatMatcher:
                          max_distortion=self.max_distortion,
                          consistency=_consistency(self.consistency, self.trust_geodesic,
                                                   self.trust_orientation, self.seed_search))
-        with threadpool_limits(1):
+        with _one_thread():
             return match_flat(source.geodesics, target.geodesics, source.point_descriptors.values,
                               target.point_descriptors.values, solver.solve, w, frames_s=_frames(source),
                               frames_t=_frames(target))

@@ -288,11 +288,15 @@ def consistent_seeds(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None
     _check(gs, gt, cs, ct)
     if cs.size == 0:
         return cs, ct
-    dist = np.abs(gs[np.ix_(cs, cs)] - gt[np.ix_(ct, ct)])
-    clash = (cs[:, None] == cs[None, :]) | (ct[:, None] == ct[None, :])
-    compat = np.where(clash, 0.0, np.maximum(0.0, 1.0 - dist / (2.0 * sigma)))
-    dist_ok = (dist <= 2.0 * sigma) & ~clash
-    np.fill_diagonal(compat, np.asarray(prior, dtype=np.float64))
+    if _compiled():  # the same two matrices in one pass
+        compat, dist_ok = compiled.seed_matrices(gs, gt, cs, ct, np.broadcast_to(np.asarray(prior, dtype=np.float64),
+                                                                                  cs.shape), sigma)
+    else:
+        dist = np.abs(gs[np.ix_(cs, cs)] - gt[np.ix_(ct, ct)])
+        clash = (cs[:, None] == cs[None, :]) | (ct[:, None] == ct[None, :])
+        compat = np.where(clash, 0.0, np.maximum(0.0, 1.0 - dist / (2.0 * sigma)))
+        dist_ok = (dist <= 2.0 * sigma) & ~clash
+        np.fill_diagonal(compat, np.asarray(prior, dtype=np.float64))
     tab = triple_tables(frames_s, frames_t, triples)
     active = np.ones(cs.size, dtype=bool)
     for _ in range(2 if tab is not None else 1):

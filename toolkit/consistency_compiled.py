@@ -14,6 +14,7 @@ answers do not depend on whether numba is there: :mod:`hiercorr.consistency` cal
   instead of ``np.quantile``'s partition along a strided axis);
 * :func:`agreement_products` is ``_orientation_agreement``'s ``T_s T_t`` over the triples
   ``i < j < k`` in lexicographic order (numpy takes their mean, so the sum's order is numpy's);
+* :func:`seed_matrices` is ``consistent_seeds``' compatibility matrix and its pairwise test;
 * :func:`rematch_orientation` is ``rematch_costs``'s ``(n, m, p)`` distortions against pairs of
   the nearest anchors (numpy takes the mean over ``p``).
 
@@ -30,11 +31,11 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["available", "disable", "consensus", "agreement_products", "rematch_orientation"]
+__all__ = ["available", "disable", "consensus", "agreement_products", "rematch_orientation", "seed_matrices"]
 
 log = logging.getLogger(__name__)
 
-_KERNELS = ("_select", "_quantile_of", "_consensus", "_agreement", "_rematch")
+_KERNELS = ("_select", "_quantile_of", "_consensus", "_agreement", "_rematch", "_seed_matrices")
 _ready: list[bool] = []  # [] until the first available(); then [True] or [False]
 
 
@@ -208,3 +209,30 @@ def rematch_orientation(tab_s: NDArray[np.float64], tab_t: NDArray[np.float64], 
         return np.ascontiguousarray(x, dtype=np.int64)
     return _rematch(tab_s, tab_t, c(rows), c(cols), c(p1), c(p2), c(q1), c(q2))
 
+
+
+def _seed_matrices(gs: NDArray[np.float64], gt: NDArray[np.float64], cs: NDArray[np.int64],
+                   ct: NDArray[np.int64], prior: NDArray[np.float64],
+                   sigma: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    p = cs.size
+    compat = np.empty((p, p))
+    ok = np.empty((p, p), dtype=np.bool_)
+    two = 2.0 * sigma
+    for a in range(p):
+        for b in range(p):
+            d = abs(gs[cs[a], cs[b]] - gt[ct[a], ct[b]])
+            clash = cs[a] == cs[b] or ct[a] == ct[b]
+            v = 1.0 - d / two
+            compat[a, b] = 0.0 if clash else (v if (v != v or v > 0.0) else 0.0)  # np.maximum(0, v)
+            ok[a, b] = d <= two and not clash
+        compat[a, a] = prior[a]
+    return compat, ok
+
+
+def seed_matrices(gs: NDArray[np.float64], gt: NDArray[np.float64], cs: NDArray[np.int64], ct: NDArray[np.int64],
+                  prior: NDArray[np.float64], sigma: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """``consistent_seeds``' (P, P) ``compat`` (``max(0, 1 - d / (2 sigma))``, 0 on a clash,
+    ``prior`` on the diagonal; NaN where ``d`` is, as ``np.maximum``) and ``dist_ok``
+    (``d <= 2 sigma`` and no clash), with ``d = |g_s[cs_a, cs_b] - g_t[ct_a, ct_b]|``."""
+    return _seed_matrices(gs, gt, np.ascontiguousarray(cs, dtype=np.int64), np.ascontiguousarray(ct, dtype=np.int64),
+                          np.ascontiguousarray(prior, dtype=np.float64), float(sigma))
