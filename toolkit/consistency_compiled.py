@@ -14,6 +14,9 @@ answers do not depend on whether numba is there: :mod:`hiercorr.consistency` cal
   instead of ``np.quantile``'s partition along a strided axis);
 * :func:`agreement_products` is ``_orientation_agreement``'s ``T_s T_t`` over the triples
   ``i < j < k`` in lexicographic order (numpy takes their mean, so the sum's order is numpy's);
+* :func:`cyclic_mean` is :func:`hiercorr.orientation.triple_table`'s mean of the three views,
+  ``(o[x, y, z] + o[y, z, x] + o[z, x, y]) / 3`` summed left to right as numpy does, without
+  its two transposed temporaries (1.6-1.9 ms against 2.3-3.5 ms at k = 94);
 * :func:`seed_matrices` is ``consistent_seeds``' compatibility matrix and its pairwise test;
 * :func:`rematch_orientation` is ``rematch_costs``'s ``(n, m, p)`` distortions against pairs of
   the nearest anchors (numpy takes the mean over ``p``).
@@ -31,11 +34,12 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["available", "disable", "consensus", "agreement_products", "rematch_orientation", "seed_matrices"]
+__all__ = ["available", "disable", "consensus", "agreement_products", "rematch_orientation", "seed_matrices",
+           "cyclic_mean"]
 
 log = logging.getLogger(__name__)
 
-_KERNELS = ("_select", "_quantile_of", "_consensus", "_agreement", "_rematch", "_seed_matrices")
+_KERNELS = ("_select", "_quantile_of", "_consensus", "_agreement", "_rematch", "_seed_matrices", "_cyclic_mean")
 _ready: list[bool] = []  # [] until the first available(); then [True] or [False]
 
 
@@ -236,3 +240,19 @@ def seed_matrices(gs: NDArray[np.float64], gt: NDArray[np.float64], cs: NDArray[
     (``d <= 2 sigma`` and no clash), with ``d = |g_s[cs_a, cs_b] - g_t[ct_a, ct_b]|``."""
     return _seed_matrices(gs, gt, np.ascontiguousarray(cs, dtype=np.int64), np.ascontiguousarray(ct, dtype=np.int64),
                           np.ascontiguousarray(prior, dtype=np.float64), float(sigma))
+
+
+def _cyclic_mean(o: NDArray[np.float64], t: NDArray[np.float64]) -> None:
+    k = o.shape[0]
+    for x in range(k):
+        for y in range(k):
+            for z in range(k):
+                t[x, y, z] = ((o[x, y, z] + o[y, z, x]) + o[z, x, y]) / 3.0
+
+
+def cyclic_mean(o: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(o + o.transpose(2, 0, 1) + o.transpose(1, 2, 0)) / 3`` of a (k, k, k) array (the same bits)."""
+    o = np.ascontiguousarray(o, dtype=np.float64)
+    t = np.empty_like(o)  # numpy's allocation (numba's own is slower to page in at 7 MB)
+    _cyclic_mean(o, t)
+    return t

@@ -276,6 +276,10 @@ def triple_table(directions: ArrayLike, normals: ArrayLike) -> NDArray[np.float6
     g = np.asarray(directions, dtype=np.float64)
     n = np.asarray(normals, dtype=np.float64)
     o = np.matmul(g, np.cross(g, n[:, None, :]).transpose(0, 2, 1))  # (k, k, k): o[p, q, q']
+    from . import consistency_compiled as compiled  # numba only where a table is made
+
+    if o.ndim == 3 and o.shape[0] == o.shape[1] == o.shape[2] and compiled.available():
+        return compiled.cyclic_mean(o)  # the same sums in one pass (issue 13, fifth part)
     t = o + o.transpose(2, 0, 1)  # o_x(y, z) + o_y(z, x)
     t += o.transpose(1, 2, 0)  # + o_z(x, y)
     t /= 3.0
