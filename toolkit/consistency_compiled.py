@@ -39,7 +39,7 @@ __all__ = ["available", "disable", "consensus", "agreement_products", "rematch_o
 
 log = logging.getLogger(__name__)
 
-_KERNELS = ("_select", "_quantile_of", "_consensus", "_agreement", "_rematch", "_seed_matrices", "_cyclic_mean")
+_KERNELS = ("_select", "_pair_in", "_order_pair", "_quantile_of", "_consensus", "_agreement", "_rematch", "_seed_matrices", "_cyclic_mean")
 _ready: list[bool] = []  # [] until the first available(); then [True] or [False]
 
 
@@ -96,6 +96,45 @@ def _select(buf: NDArray[np.float64], n: int, k: int) -> None:
             return
 
 
+def _order_pair(buf: NDArray[np.float64], n: int, k: int) -> tuple[float, float]:
+    """The k-th and (k+1)-th smallest of ``buf[:n]`` (no NaN, ``k + 1 < n``; reordered).
+
+    Above 256 values, first within a bracket: 64 evenly spaced values, sorted, give ``lo`` and
+    ``hi`` around the rank; one pass counts the values below ``lo`` and gathers those within
+    ``[lo, hi]``; when both ranks fall among the gathered ones they are selected there (a few
+    percent of the values), otherwise in the whole buffer. Exact either way."""
+    if n > 256:
+        sample = np.empty(64)
+        for i in range(64):
+            sample[i] = buf[(i * n) // 64]
+        sample.sort()
+        j = (k * 64) // n
+        lo = sample[j - 6] if j >= 6 else -np.inf
+        hi = sample[j + 6] if j + 6 < 64 else np.inf
+        below = 0
+        c = 0
+        inside = np.empty(n)
+        for i in range(n):  # without branches: the comparisons are coin flips to a predictor
+            v = buf[i]
+            below += v < lo
+            inside[c] = v
+            c += (v >= lo) & (v <= hi)
+        if below <= k and k + 1 < below + c:
+            return _pair_in(inside, c, k - below)
+    return _pair_in(buf, n, k)
+
+
+def _pair_in(buf: NDArray[np.float64], n: int, k: int) -> tuple[float, float]:
+    """The k-th and (k+1)-th smallest of ``buf[:n]`` by quickselect (``buf`` reordered)."""
+    _select(buf, n, k)
+    a = buf[k]
+    b = buf[k + 1]
+    for i in range(k + 2, n):  # the next order statistic: the least value above position k
+        if buf[i] < b:
+            b = buf[i]
+    return a, b
+
+
 def _quantile_of(buf: NDArray[np.float64], n: int, q: float) -> float:
     """``np.quantile(buf[:n], q)`` (method "linear", finite values): ``virtual = (n - 1) q``,
     the order statistics ``a`` at ``floor(virtual)`` and ``b`` just above it, then numpy's
@@ -110,12 +149,7 @@ def _quantile_of(buf: NDArray[np.float64], n: int, q: float) -> float:
                 big = buf[i]
         return big
     k = int(prev)
-    _select(buf, n, k)
-    a = buf[k]
-    b = buf[k + 1]
-    for i in range(k + 2, n):  # the next order statistic: the least value above position k
-        if buf[i] < b:
-            b = buf[i]
+    a, b = _order_pair(buf, n, k)
     gamma = virtual - prev
     diff = b - a
     if gamma >= 0.5:
