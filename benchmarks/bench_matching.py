@@ -13,6 +13,12 @@ term or enumerated; ``presolve``: the branch and bound of :mod:`hiercorr.qap`; `
 PuLP model; status ``feasible``: stopped by the node budget or the time limit), the sizes it
 closed and the presolve's nodes, from the solver's DEBUG log records. ``hierarchical + pulp (gl
 bound)`` is the default with the presolve bound of before issue 13's fourth part.
+
+``--consistency-ab`` (with ``--manifest`` and ``--cache``) times instead, in one process and
+alternated so that the machine's load cancels in the ratios, main's consistency step and triple
+tables (``tests/consistency_reference.py``, commit b131dd6) against the current ones on the
+default matcher's own inputs of every pair, checks that both give the same pairs to the bit, and
+times the whole default matcher both ways (issue 13, fifth part).
 """
 
 from __future__ import annotations
@@ -72,6 +78,94 @@ class PathCounter(logging.Handler):
         return table(["path", "IQPs closed", "largest (n x m)", "median n*m", "median nodes", "most nodes"], rows)
 
 
+def _reference():
+    """main's consistency step (``tests/consistency_reference.py``)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import consistency_reference
+
+    return consistency_reference
+
+
+def consistency_ab(manifest: str, cache: str, repeat: int) -> None:
+    """Main's consistency step and tables against the current ones, alternated (module docstring)."""
+    from threadpoolctl import threadpool_limits
+
+    import hiercorr.matching as matching
+    from hiercorr.bench.manifest import load_manifest
+    from hiercorr.consistency import refine_pairs, triple_tables
+    from hiercorr.plugins.matchers import _frames
+
+    ref = _reference()
+    pipe = Pipeline({}, cache_dir=cache)
+    matcher, solver = pipe.plugin("matching"), pipe.plugin("solver")
+    pairs = [(p, pipe.prepare(p.source.mesh), pipe.prepare(p.target.mesh)) for p in load_manifest(manifest).pairs]
+    captured: list[tuple[tuple, dict]] = []
+
+    def capture(*a, **k):  # the matcher's inputs to the step, pair by pair
+        captured.append((a, k))
+        return refine_pairs(*a, **k)
+
+    def main_matcher(a, b):  # the default matcher with main's step, tables and thread limit
+        with threadpool_limits(1):
+            w = matcher.weights()
+            return matching.match_trees(a.tree, b.tree, a.geodesics, b.geodesics, a.point_descriptors.values,
+                                        b.point_descriptors.values, a.region_descriptors.values,
+                                        b.region_descriptors.values, solver.solve, w,
+                                        frames_s=_frames(a), frames_t=_frames(b))
+
+    matching.refine_pairs = capture
+    for _, a, b in pairs:
+        matcher.match(a, b, solver)  # also loads numba's caches before any timing
+    rows, same = [], 0
+    with threadpool_limits(1):
+        for (entry, a, b), (args, kw) in zip(pairs, captured):
+            frames = (_frames(a), _frames(b))
+            t_old, t_new, tab_old, tab_new = [], [], [], []
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                old = ref.refine_pairs(*args, **kw)
+                t1 = time.perf_counter()
+                new = refine_pairs(*args, **kw)
+                t2 = time.perf_counter()
+                ref.triple_tables(*frames)
+                t3 = time.perf_counter()
+                triple_tables(*frames)
+                t4 = time.perf_counter()
+                t_old.append(t1 - t0)
+                t_new.append(t2 - t1)
+                tab_old.append(t3 - t2)
+                tab_new.append(t4 - t3)
+            same += all(np.array_equal(x, y) and x.dtype == y.dtype for x, y in zip(old, new))
+            rows.append([f"{entry.source.name}:{entry.target.name}", np.median(t_old) * 1e3, np.median(t_new) * 1e3,
+                         np.median(t_old) / np.median(t_new), np.median(tab_old) * 1e3, np.median(tab_new) * 1e3])
+    m_old, m_new = [], []
+    for _ in range(repeat):
+        for k, (_, a, b) in enumerate(pairs):
+            if len(m_old) <= k:
+                m_old.append([])
+                m_new.append([])
+            matching.refine_pairs, matching.triple_tables = ref.refine_pairs, ref.triple_tables
+            t0 = time.perf_counter()
+            r_old = main_matcher(a, b)
+            t1 = time.perf_counter()
+            matching.refine_pairs, matching.triple_tables = refine_pairs, triple_tables
+            r_new = matcher.match(a, b, solver)
+            t2 = time.perf_counter()
+            m_old[k].append(t1 - t0)
+            m_new[k].append(t2 - t1)
+            assert np.array_equal(r_old.pairs.source, r_new.pairs.source)
+            assert np.array_equal(r_old.pairs.target, r_new.pairs.target)
+    for row, mo, mn in zip(rows, m_old, m_new):
+        row += [np.median(mo) * 1e3, np.median(mn) * 1e3, np.median(mo) / np.median(mn)]
+    rows.append(["median"] + [float(np.median([r[i] for r in rows])) for i in range(1, 9)])
+    print(table(["pair", "step main ms", "step now ms", "step main / now", "two tables main ms", "two tables now ms",
+                 "matcher main ms", "matcher now ms", "matcher main / now"], rows))
+    print(f"identical step outputs on {same} of {len(pairs)} pairs; identical matcher pairs on all (asserted)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--pairs", nargs="+", default=["cat1:cat0", "centaur1:centaur0", "dog1:dog0", "horse5:horse0"])
@@ -79,7 +173,15 @@ def main() -> None:
     ap.add_argument("--cache", default=None,
                     help="prepared-shape cache to reuse (e.g. a `hiercorr bench --out` folder's cache)")
     ap.add_argument("--manifest", default=None, help="take every pair of this manifest instead of --pairs")
+    ap.add_argument("--consistency-ab", action="store_true",
+                    help="main's consistency step against the current one (needs --manifest and --cache)")
+    ap.add_argument("--repeat", type=int, default=5, help="alternations per pair of --consistency-ab")
     args = ap.parse_args()
+    if args.consistency_ab:
+        if not (args.manifest and args.cache):
+            ap.error("--consistency-ab needs --manifest and --cache")
+        consistency_ab(args.manifest, args.cache, args.repeat)
+        return
     base = baseline_seconds()
     print(f"baseline: {base * 1e3:.2f} ms")
     cache = args.cache or tempfile.mkdtemp(prefix="hiercorr-bench-")
