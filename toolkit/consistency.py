@@ -138,7 +138,8 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
     m = s.size
     tab = triple_tables(frames_s, frames_t, triples)
     if _compiled():  # the same numbers, one selection per pair (issue 13, fifth part)
-        return compiled.consensus(gs, gt, *(tab if tab is not None else (None, None)), s, t, quantile)
+        ts, tt = tab if tab is not None else (None, None)
+        return compiled.consensus(gs, gt, ts, tt, s, t, quantile)
     geo = np.zeros(m)
     ori = np.zeros(m)
     if m >= 2:

@@ -199,10 +199,10 @@ def consensus(gs: NDArray[np.float64], gt: NDArray[np.float64], tab_s: NDArray[n
     """``pair_consensus``'s (M,) geodesic and orientation quantiles (orientation 0 without tables);
     a row with a NaN distortion is NaN, as in ``np.quantile``."""
     with_orientation = tab_s is not None and tab_t is not None
-    empty = np.zeros((1, 1, 1))
-    return _consensus(gs, gt, tab_s if with_orientation else empty, tab_t if with_orientation else empty,
-                      np.ascontiguousarray(s, dtype=np.int64), np.ascontiguousarray(t, dtype=np.int64),
-                      float(q), with_orientation)
+    if tab_s is None or tab_t is None:
+        tab_s = tab_t = np.zeros((1, 1, 1))  # not read
+    return _consensus(gs, gt, tab_s, tab_t, np.ascontiguousarray(s, dtype=np.int64),
+                      np.ascontiguousarray(t, dtype=np.int64), float(q), with_orientation)
 
 
 def _agreement(tab_s: NDArray[np.float64], tab_t: NDArray[np.float64], s: NDArray[np.int64],
