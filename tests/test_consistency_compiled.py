@@ -168,3 +168,19 @@ def test_refine_pairs_is_mains(pair, path, case):
     for frames in ((frames_s, frames_t), (None, None)):
         _equal(refine_pairs(geo_s, geo_t, *frames, desc_s, desc_t, s, t, params, scale=1.7),
                ref_refine(geo_s, geo_t, *frames, desc_s, desc_t, s, t, params, scale=1.7))
+
+
+def test_a_kernel_that_fails_to_compile_falls_back_to_numpy(pair, monkeypatch):
+    geo_s, geo_t, frames_s, frames_t, desc_s, desc_t = pair
+    monkeypatch.setattr(compiled, "_ready", [])
+    for name in compiled._KERNELS:  # restored afterwards, whatever available() wraps them into
+        monkeypatch.setattr(compiled, name, getattr(compiled, name))
+
+    def broken() -> None:
+        raise RuntimeError("no LLVM today")
+
+    monkeypatch.setattr(compiled, "_warm", broken)
+    assert not compiled.available()
+    s, t = _matcher_pairs(3, 30, 4)
+    _equal(refine_pairs(geo_s, geo_t, frames_s, frames_t, desc_s, desc_t, s, t, ConsistencyParams()),
+           ref_refine(geo_s, geo_t, frames_s, frames_t, desc_s, desc_t, s, t, ConsistencyParams()))

@@ -51,11 +51,26 @@ def available() -> bool:
 
             for name in _KERNELS:  # callees first: a kernel's callees are wrapped when it compiles
                 globals()[name] = numba.njit(cache=True, nogil=True)(globals()[name])
+            _warm()  # compile (or load) every kernel now, where a failure can still fall back
             _ready.append(True)
         except Exception as exc:  # noqa: BLE001 - any failure means "no compiled path"
             log.info("numba unavailable (%s): the consistency step uses numpy", exc)
             _ready.append(False)
     return _ready[0]
+
+
+def _warm() -> None:
+    """Call every kernel once on tiny inputs of the types the step passes."""
+    g = np.zeros((4, 4))
+    tab = np.zeros((4, 4, 4))
+    idx = np.arange(4, dtype=np.int64)
+    pick = np.zeros((4, 1), dtype=np.int64)
+    _consensus(g, g, tab, tab, idx, idx, 0.5, True)
+    _agreement(tab, tab, idx, idx)
+    _rematch(tab, tab, idx, idx, pick, pick, pick, pick)
+    _seed_matrices(g, g, idx, idx, np.ones(4), 0.05)
+    _cyclic_mean(tab, np.empty_like(tab))
+    _order_pair(np.linspace(0.0, 1.0, 300), 300, 150)
 
 
 def disable(reason: str) -> None:
