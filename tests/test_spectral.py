@@ -299,3 +299,22 @@ def test_extend_spectrum_edge_cases(sphere_spectrum) -> None:
     more = spectral.extend_spectrum(small_v, small_f, few, 12)
     np.testing.assert_allclose(more.eigenvalues, eigenpairs(small_v, small_f, 12).eigenvalues, rtol=1e-8, atol=1e-10)
     np.testing.assert_array_equal(more.eigenvectors[:, :6], few.eigenvectors)
+
+
+def test_extend_spectrum_falls_back_to_one_solve(sphere_spectrum, monkeypatch: pytest.MonkeyPatch) -> None:
+    """When every window solve fails (a shift on an eigenvalue, no convergence), the eigenpairs
+    come from one solve for k, still appended to the given ones."""
+    v, f, s = sphere_spectrum
+    calls = []
+
+    def failing(*args, **kwargs):
+        calls.append(args[2])
+        raise SpectralError("singular")
+
+    monkeypatch.setattr(spectral, "_eigsh_near", failing)
+    ext = spectral.extend_spectrum(v, f, s, 30)
+    assert len(calls) == 3 and len(set(calls)) == 3  # three shifts tried
+    np.testing.assert_array_equal(ext.eigenvectors[:, :16], s.eigenvectors)
+    np.testing.assert_allclose(ext.eigenvalues, eigenpairs(v, f, 30).eigenvalues, rtol=1e-8, atol=1e-9)
+    phi, mass = ext.eigenvectors, ext.mass
+    np.testing.assert_allclose(phi.T @ (mass[:, None] * phi), np.eye(30), atol=1e-9)

@@ -349,8 +349,12 @@ def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k
     with threadpool_limits(limits=1):
         for attempt in range(3):
             want = min(int((1.3 + 0.5 * attempt) * extra) + 10, n - 2)
-            sigma = top * (1.0 + k / k0) / 2.0
-            lam, phi = _eigsh_near(L, mass, sigma, want)
+            sigma = top * (1.0 + k / k0) / 2.0 * (1.0 + 0.01 * attempt)  # moved a little on a retry
+            try:
+                lam, phi = _eigsh_near(L, mass, sigma, want)
+            except SpectralError as exc:  # a shift on an eigenvalue (singular) or no convergence
+                log.debug("extend_spectrum: %s; retrying", exc)
+                continue
             new_lam, new_phi, overlap = _outside_span(lam, phi, phi0, mass, top)
             # Krylov solves find the copies of a repeated eigenvalue at a window's edge last:
             # trust only the inner 80% of the window's reach above the shift
