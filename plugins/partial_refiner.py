@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from hiercorr.errors import ConfigError, RefinementError
+from hiercorr.evaluation import geodesic_solver
 from hiercorr.fmap import candidate_lists, grid_sample, sampled_pointwise_map
 from hiercorr.hookspecs import hookimpl
 from hiercorr.params import check_bool, check_float
@@ -132,10 +133,6 @@ class PartialFunctionalMapRefiner(SpectralRefinerParameters):
         return out
 
 
-GEODESIC_SOLVERS: tuple[str, ...] = ("heat", "dijkstra", "fast_marching")
-"""Geodesic solvers the ``partial_geodesic`` refiner may use (the built-in geodesic plugins)."""
-
-
 @dataclass(frozen=True, kw_only=True)
 class LandmarkDistanceRefiner:
     """Dense map by distances to the seed landmarks (:func:`hiercorr.partial_fmap.landmark_distance_map`).
@@ -147,8 +144,9 @@ class LandmarkDistanceRefiner:
     Parameters
     ----------
     geodesics : str
-        Built-in geodesic solver (:data:`GEODESIC_SOLVERS`), run from the seed keypoints on
-        both working meshes.
+        Geodesic-solver plugin (any registered: ``heat``, ``dijkstra``, ``fast_marching``,
+        ``spectral``, or a third party's), with its defaults, run from the seed keypoints on
+        both working meshes (a solver that sets ``uses_spectrum`` gets the prepared spectrum).
     area_ratio : float
         ``area_source / area_target``; 0 takes it from the shapes' areas in the user's units
         (as ``partial_fmap``), clipped to 1.
@@ -163,8 +161,12 @@ class LandmarkDistanceRefiner:
 
     def __post_init__(self) -> None:
         owner = f"refiner {self.name!r}"
-        if self.geodesics not in GEODESIC_SOLVERS:
-            raise ConfigError(f"{owner}: geodesics must be one of {GEODESIC_SOLVERS}, got {self.geodesics!r}")
+        if not isinstance(self.geodesics, str):
+            raise ConfigError(f"{owner}: geodesics must name a geodesic solver plugin, got {self.geodesics!r}")
+        try:
+            geodesic_solver(self.geodesics)  # through the registry, as every other plugin
+        except ConfigError as exc:
+            raise ConfigError(f"{owner}: geodesics must name a geodesic solver plugin: {exc}") from None
         check_float(owner, "area_ratio", self.area_ratio, low=0.0, high=1.0)
         check_bool(owner, "pin_landmarks", self.pin_landmarks)
 
@@ -178,17 +180,22 @@ class LandmarkDistanceRefiner:
             With no matched pair to seed from, or distances that are not finite.
         """
         from hiercorr.errors import FunctionalMapError
-        from hiercorr.plugins.geodesics import DijkstraGeodesics, FastMarchingGeodesics, HeatGeodesics
 
         pa, pb = landmark_vertices(source, target, matches)
         if pa.size == 0:
             raise RefinementError("the partial_geodesic refiner needs at least one matched pair as a seed, got none")
-        solver = {"heat": HeatGeodesics, "dijkstra": DijkstraGeodesics,
-                  "fast_marching": FastMarchingGeodesics}[self.geodesics]()
+        solver = geodesic_solver(self.geodesics)
+        spectral = bool(getattr(solver, "uses_spectrum", False))
+
+        def fields(shape: "PreparedShape", sources: NDArray[np.int64]) -> NDArray[np.float64]:
+            if spectral:
+                return np.asarray(solver.distances(shape.mesh, sources, shape.spectrum), dtype=np.float64)
+            return np.asarray(solver.distances(shape.mesh, sources), dtype=np.float64)
+
         f = _area_ratio(source, target, self.area_ratio)
         with threadpool_limits(1):
-            da = np.asarray(solver.distances(source.mesh, pa), dtype=np.float64) * np.sqrt(f)
-            db = np.asarray(solver.distances(target.mesh, pb), dtype=np.float64)
+            da = fields(source, pa) * np.sqrt(f)
+            db = fields(target, pb)
             try:
                 out = landmark_distance_map(da, db)
             except FunctionalMapError as exc:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from hiercorr import HiercorrError, Mesh
+from hiercorr import ConfigError, HiercorrError, Mesh
 from hiercorr.evaluation import ErrorReport, EvaluationError, evaluate, geodesic_errors
 
 DATA = Path(os.environ.get("HIERCORR_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
@@ -152,3 +152,15 @@ def test_wolf_symmetry_flip_on_real_data():
     plain = evaluate(mesh, y, sym[y], np.arange(n))
     # mirrored matches are far off without the flip: several percent of sqrt(area) on average
     assert not plain.flipped and plain.mean_error_normalized > 0.05
+
+
+def test_geodesic_solver_is_built_once_and_honours_disabled_plugins(monkeypatch):
+    from hiercorr.evaluation import geodesic_solver
+    from hiercorr.registry import DISABLE_ENV
+
+    assert geodesic_solver("heat") is geodesic_solver("heat")
+    monkeypatch.setenv(DISABLE_ENV, "geodesic_solver:heat")
+    with pytest.raises(ConfigError):
+        geodesic_solver("heat")
+    monkeypatch.delenv(DISABLE_ENV)
+    assert geodesic_solver("heat").name == "heat"

@@ -175,7 +175,10 @@ def test_refiner_pins_seeds_and_validates(prepared: tuple) -> None:
     out = geo.refine(a, b, found)
     assert out.shape == (a.mesh.n_vertices,) and out.dtype.kind == "i"
     np.testing.assert_array_equal(out[a.keypoints.indices[:k]], b.keypoints.indices[:k])
-    for bad in ({"geodesics": "euclid"}, {"area_ratio": -1.0}):
+    spec = LandmarkDistanceRefiner(geodesics="spectral").refine(a, b, found)  # any registered solver
+    np.testing.assert_array_equal(spec[a.keypoints.indices[:k]], b.keypoints.indices[:k])
+    assert spec.shape == out.shape and not np.array_equal(spec, out)
+    for bad in ({"geodesics": "euclid"}, {"geodesics": 3}, {"area_ratio": -1.0}):
         with pytest.raises(ConfigError):
             LandmarkDistanceRefiner(**bad)
     with pytest.raises(RefinementError):

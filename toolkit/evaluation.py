@@ -13,8 +13,10 @@ direct error. D is reported in the mesh's units and divided by sqrt(area of the 
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,7 +28,7 @@ from .errors import EvaluationError
 from .mesh import Mesh
 from .validation import check_vertex_indices
 
-__all__ = ["EvaluationError", "ErrorReport", "geodesic_errors", "evaluate", "evaluate_dense", "dense_sample",
+__all__ = ["EvaluationError", "ErrorReport", "geodesic_solver", "geodesic_errors", "evaluate", "evaluate_dense", "dense_sample",
            "DENSE_SAMPLE", "GeodesicMethod"]
 
 log = logging.getLogger(__name__)
@@ -44,13 +46,35 @@ CHUNK = 64
 """Distance fields computed per call of the geodesic solver (memory: CHUNK x n floats)."""
 
 
-def _geodesic_solver(method: str) -> Any:
-    """The geodesic-solver plugin ``method`` (``fast_marching``, ``heat``, or any registered)."""
-    from .errors import UnknownPluginError
+def geodesic_solver(method: str) -> Any:
+    """The geodesic-solver plugin ``method`` with its defaults (``fast_marching``, ``heat``, or
+    any registered), built once per process and per ``$HIERCORR_DISABLE_PLUGINS`` value.
+
+    Raises
+    ------
+    UnknownPluginError
+        If no geodesic solver of that name is registered.
+    """
+    from .registry import DISABLE_ENV
+
+    return _cached_geodesic_solver(method, os.environ.get(DISABLE_ENV, ""))
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_geodesic_solver(method: str, disabled: str) -> Any:
+    """:func:`geodesic_solver` behind a cache keyed by the disabled-plugins setting too (the
+    plugins are frozen dataclasses, so one instance serves every caller)."""
     from .registry import make_registry
 
+    return make_registry().create("geodesic_solver", method, {})
+
+
+def _geodesic_solver(method: str) -> Any:
+    """:func:`geodesic_solver`, its unknown names as :class:`EvaluationError`."""
+    from .errors import UnknownPluginError
+
     try:
-        return make_registry().create("geodesic_solver", method, {})
+        return geodesic_solver(method)
     except UnknownPluginError as exc:
         raise EvaluationError(f"method must name a geodesic solver plugin: {exc}") from None
 
