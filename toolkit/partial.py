@@ -368,12 +368,14 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
 
 
 PARTIAL_DEFAULTS: dict[str, object] = {
-    "enabled": False, "sharpness": 2.0, "tolerance": 0.03, "grow": True,
+    "enabled": False, "sharpness": 3.0, "tolerance": 0.03, "grow": True,
     "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "border_radius": 0.05, "min_trust": 0.5,
     "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic",
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
-``sharpness`` of the consistency game per median keypoint distance; ``tolerance``, the largest
+``sharpness`` of the consistency game per median keypoint distance (3: a left/right-mixed
+core of a cut centaur, which 2 let through, splits, while TOPKIDS keeps its figure; 2 was the
+third and fourth sessions' value: docs/paper-reading.md, "Issue 15, fifth session"); ``tolerance``, the largest
 median disagreement with the anchors (a fraction of the median keypoint distance) when growing;
 ``descriptor_candidates``, each source keypoint's nearest targets by point descriptor that the
 core game may choose from besides the matcher's pairs (0: the matcher's pairs only);
