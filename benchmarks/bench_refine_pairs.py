@@ -3,10 +3,11 @@
 The torus of ``bench_refine.py`` never needs an orientation restart; real pairs do. For each
 named pair of a manifest, the shapes are prepared (or read from ``--cache``) and matched once;
 then the refiners below refine the same matches, each twice in alternation, and the smaller
-time is kept. One BLAS thread (the refiner sets it). Ratios are to the second session's refiner
-timed in the same process:
+time is kept. One BLAS thread (the refiner sets it). Ratios are to the fourth and second
+sessions' refiners timed in the same process:
 
-- ``default``: today's refiner;
+- ``default``: today's refiner (polish steps at k = 120, 160 on the 160-eigenpair basis);
+- ``fourth``: the fourth session's (polish steps at k = 90, 100);
 - ``third``: the third session's (no mirror restarts, every restart grown to ``k_final``, no
   polish steps);
 - ``second``: the second session's (no orientation restarts, 4 extraction cells).
@@ -27,6 +28,7 @@ from hiercorr.plugins.refiners import FunctionalMapRefiner
 
 REFINERS = {
     "default": FunctionalMapRefiner(),
+    "fourth": FunctionalMapRefiner(polish_k=(90, 100)),
     "third": FunctionalMapRefiner(mirror_restarts=False, restart_judge_k=0, polish_k=()),
     "second": FunctionalMapRefiner(orientation_rounds=0, n_cells=4),
 }
@@ -41,7 +43,7 @@ def main() -> None:
     pipe = Pipeline({"refine": "none"}, cache_dir=args.cache)
     pairs = {p.source.name: p for p in load_manifest(args.manifest).pairs}
     print("| pair | working vertices | " + " | ".join(f"{k} s" for k in REFINERS)
-          + " | default / second | third / second |")
+          + " | default / fourth | default / second |")
     print("|---" * (len(REFINERS) + 4) + "|")
     for name in args.pairs:
         pair = pairs[name]
@@ -55,8 +57,8 @@ def main() -> None:
                 ref.refine(a, b, found)
                 best[label] = min(best.get(label, float("inf")), time.perf_counter() - t0)
         cells = " | ".join(f"{best[k]:.2f}" for k in REFINERS)
-        print(f"| {name} | {a.mesh.n_vertices} | {cells} | {best['default'] / best['second']:.2f} | "
-              f"{best['third'] / best['second']:.2f} |", flush=True)
+        print(f"| {name} | {a.mesh.n_vertices} | {cells} | {best['default'] / best['fourth']:.2f} | "
+              f"{best['default'] / best['second']:.2f} |", flush=True)
 
 
 if __name__ == "__main__":
