@@ -29,7 +29,7 @@ __all__ = ["available", "disable", "HahnGrant", "lap_duals", "hahn_grant", "sear
 
 log = logging.getLogger(__name__)
 
-_KERNELS = ("_lap_sparse", "_hahn_grant", "_node_bound", "_value", "_search")
+_KERNELS = ("_lap_work", "_lap_sparse", "_hahn_grant", "_popcount", "_node_bound", "_value", "_search")
 _ready: list[bool] = []  # [] until the first available(); then [True] or [False]
 
 
@@ -95,6 +95,18 @@ class HahnGrant:
 
 def _lap_sparse(start: NDArray[np.int64], ecol: NDArray[np.int64], ecost: NDArray[np.float64], nc: int,
                 u: NDArray[np.float64], v: NDArray[np.float64], col4row: NDArray[np.int64]) -> float:
+    """:func:`_lap_work` with its own work arrays."""
+    nr = start.size - 1
+    return _lap_work(start, ecol, ecost, nc, u, v, col4row, np.full(nc, -1, np.int64), np.empty(nc, np.int64),
+                     np.full(nc, np.inf), np.zeros(nc, np.bool_), np.empty(nc, np.int64), np.empty(nc, np.int64),
+                     np.empty(nr, np.int64))
+
+
+def _lap_work(start: NDArray[np.int64], ecol: NDArray[np.int64], ecost: NDArray[np.float64], nc: int,
+              u: NDArray[np.float64], v: NDArray[np.float64], col4row: NDArray[np.int64],
+              row4col: NDArray[np.int64], path: NDArray[np.int64], spc: NDArray[np.float64],
+              sc: NDArray[np.bool_], touched: NDArray[np.int64], scanned: NDArray[np.int64],
+              visited: NDArray[np.int64]) -> float:
     """Minimum assignment of every row to distinct columns on a sparse matrix: row ``i``'s
     entries are ``ecol[start[i]:start[i + 1]]`` with costs ``ecost`` (every other entry +inf),
     nr <= nc. Fills the duals ``u`` (nr), ``v`` (nc, <= 0, 0 on unassigned columns) with
@@ -105,13 +117,9 @@ def _lap_sparse(start: NDArray[np.int64], ecol: NDArray[np.int64], ecost: NDArra
     u[:nr] = 0.0
     v[:nc] = 0.0
     col4row[:nr] = -1
-    row4col = np.full(nc, -1, np.int64)
-    path = np.full(nc, -1, np.int64)
-    spc = np.full(nc, np.inf)
-    sc = np.zeros(nc, np.bool_)
-    touched = np.empty(nc, np.int64)
-    scanned = np.empty(nc, np.int64)
-    visited = np.empty(nr, np.int64)
+    row4col[:nc] = -1  # work arrays of at least nc entries (visited: nr), reset here; path,
+    spc[:nc] = np.inf  # touched, scanned and visited are written before they are read
+    sc[:nc] = False
     for cur in range(nr):
         i = cur
         min_val = 0.0
@@ -225,6 +233,13 @@ def _hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[
     icol = np.empty(p_count, np.int64)
     icost = np.empty(p_count)
     lstart = np.empty(n + 1, np.int64)
+    row4col = np.empty(nc, np.int64)
+    path = np.empty(nc, np.int64)
+    touched = np.empty(nc, np.int64)
+    scanned = np.empty(nc, np.int64)
+    spc = np.empty(nc)
+    sc = np.empty(nc, np.bool_)
+    visited = np.empty(n, np.int64)
     for _ in range(iterations):
         # inner assignments: each pair's cheapest compatible completion, with duals
         for p in range(p_count):
@@ -247,7 +262,8 @@ def _hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[
                 icost[e] = c[p, q]
                 e += 1
             istart[r_in] = e
-            val = _lap_sparse(istart[:n], icol[:e], icost[:e], nc, u, v, col4row)
+            val = _lap_work(istart[:n], icol[:e], icost[:e], nc, u, v, col4row, row4col, path, spc, sc,
+                            touched, scanned, visited)
             if val == np.inf:  # no completion: the pair is in no feasible solution
                 h[p] = np.inf
                 continue
@@ -275,7 +291,8 @@ def _hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[
                 icost[e] = h[p]
                 e += 1
         lstart[r_in] = e
-        val = _lap_sparse(lstart[:n + 1], icol[:e], icost[:e], nc, lu, lv, lcol)
+        val = _lap_work(lstart[:n + 1], icol[:e], icost[:e], nc, lu, lv, lcol, row4col, path, spc, sc, touched,
+                        scanned, visited)
         if val == np.inf:
             return np.inf
         gain = val
@@ -339,16 +356,40 @@ def hahn_grant(c: NDArray[np.float64], lin: NDArray[np.float64], rows: NDArray[n
                      slack_order=np.argsort(vacc, axis=1, kind="stable"))
 
 
+_M1, _M2, _M4, _H01 = (np.uint64(0x5555555555555555), np.uint64(0x3333333333333333),
+                       np.uint64(0x0F0F0F0F0F0F0F0F), np.uint64(0x0101010101010101))
+_S1, _S2, _S4, _S56 = np.uint64(1), np.uint64(2), np.uint64(4), np.uint64(56)
+
+
+def _popcount(x: np.uint64) -> int:
+    """Set bits of a 64-bit word."""
+    x = x - ((x >> _S1) & _M1)
+    x = (x & _M2) + ((x >> _S2) & _M2)
+    x = (x + (x >> _S4)) & _M4
+    return int((x * _H01) >> _S56)
+
+
 def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArray[np.int64],
                 rows: NDArray[np.int64], comp: NDArray[np.int64], nc: int, n_free_rows: int,
-                col_slack: NDArray[np.float64], slack_order: NDArray[np.int64], wsum: NDArray[np.float64],
-                col_fixed: NDArray[np.bool_], h: NDArray[np.float64], chosen: NDArray[np.int64],
-                seg: NDArray[np.int64]) -> tuple[float, int]:
+                col_slack: NDArray[np.float64], slack_order: NDArray[np.int64], n_zero: NDArray[np.int64],
+                zero_mask: NDArray[np.uint64], wsum: NDArray[np.float64], col_fixed: NDArray[np.bool_], h: NDArray[np.float64],
+                chosen: NDArray[np.int64], seg: NDArray[np.int64], arg: NDArray[np.int64],
+                parent: NDArray[np.int64], removed_col: int, work: NDArray[np.int64],
+                fwork: NDArray[np.float64], bwork: NDArray[np.bool_]) -> tuple[float, int]:
     """One node of :func:`hiercorr.qap.branch_and_bound` in the Hahn-Grant form: fills the free
     pairs' bound costs ``h`` (Gilmore-Lawler plus their column slacks; the assignment over them
     also takes the fixed pairs' slack, ``wsum``, of every column it leaves unused), the start of each free
     row's run ``seg`` and the bound's pairs ``chosen`` (one per free row); returns (the bound
-    without the fixed part, the number of free rows), +inf when no completion exists."""
+    without the fixed part, the number of free rows), +inf when no completion exists.
+
+    ``arg[p, r]`` gets free pair ``p``'s cheapest partner among row ``r``'s free pairs (-1: none
+    finite). A child's free pairs are its parent's less the branched row and the pairs in the
+    column the branch fixed (``removed_col``; -1 at the root), so its minima are the parent's
+    (``parent``, the parent's ``arg``) except where that partner was removed: the same numbers
+    as scanning every partner, from about nseg reads a pair instead of f. ``n_zero[p]``: how many
+    of the pair's columns lead ``slack_order`` with a slack of exactly 0 (adding them changes
+    nothing), ``zero_mask[p]`` those columns as bits (64 a word): the slack sum skips them and
+    stops when the columns it must still add are all counted; the same terms in the same order. ``work`` (2 P + 3 n + 4 nc + 1), ``fwork`` (P + n + 2 nc) and ``bwork`` (2 nc): scratch."""
     f = free.size
     nseg = 0
     for t in range(f):
@@ -358,45 +399,87 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
     seg[nseg] = f
     if nseg < n_free_rows or f == 0:
         return np.inf, nseg
-    in_free = np.zeros(nc, np.bool_)
+    in_free = bwork[:nc]
+    in_free[:] = False
     for t in range(f):
         in_free[comp[free[t]]] = True
+    n_words = zero_mask.shape[1]
+    free_bits = np.zeros(n_words, np.uint64)
+    dead_bits = np.zeros(n_words, np.uint64)  # neither free nor fixed: every slack is added
     k_free = 0
+    n_dead = 0
     taken = 0.0
     for j in range(nc):
+        bit = np.uint64(1) << np.uint64(j % 64)
         if in_free[j]:
             k_free += 1
+            free_bits[j // 64] |= bit
+        elif not col_fixed[j]:
+            n_dead += 1
+            dead_bits[j // 64] |= bit
         if not col_fixed[j]:
             taken += wsum[j]  # every column not fixed, less (in the LAP) the ones the completion uses
     rest = k_free - nseg
     for a in range(f):
         p = free[a]
+        rp = rows[p]
         tot = base[p]
         for s in range(nseg):
             lo, hi = seg[s], seg[s + 1]
-            if rows[free[lo]] == rows[p]:
+            r = rows[free[lo]]
+            if r == rp:
                 continue
-            m = np.inf
-            for b in range(lo, hi):
-                x = wb[p, free[b]]
-                if x < m:
-                    m = x
+            q = -1
+            if removed_col >= 0:
+                q = parent[p, r]
+                if q >= 0 and comp[q] == removed_col:
+                    q = -2  # the parent's cheapest partner left with the fixed column: scan
+            if q == -1 and removed_col >= 0:
+                m = np.inf  # none finite in the parent's (larger) run: none here either
+            elif q >= 0:
+                m = wb[p, q]
+            else:
+                m = np.inf
+                for b in range(lo, hi):
+                    x = wb[p, free[b]]
+                    if x < m:
+                        m = x
+                        q = free[b]
+                if not m < np.inf:
+                    q = -1
+            arg[p, r] = q
             tot += m
         if tot < np.inf:
-            k = 0
-            for t in range(nc):  # the pair's columns by increasing slack
+            # the pair's columns by increasing slack: the first ``rest`` free ones and every dead
+            # one; those of zero slack (they lead) only count
+            z_free = 0
+            z_dead = 0
+            for w_ in range(n_words):
+                z_free += _popcount(zero_mask[p, w_] & free_bits[w_])
+                z_dead += _popcount(zero_mask[p, w_] & dead_bits[w_])
+            need_free = rest - min(rest, z_free)
+            need_dead = n_dead - z_dead
+            for t in range(n_zero[p], nc):
+                if need_free <= 0 and need_dead <= 0:
+                    break
                 j = slack_order[p, t]
                 if in_free[j]:
-                    if k < rest:
+                    if need_free > 0:
                         tot += col_slack[p, j]
-                        k += 1
+                        need_free -= 1
                 elif not col_fixed[j]:
                     tot += col_slack[p, j]
+                    need_dead -= 1
         h[a] = tot
-    ecol = np.empty(f, np.int64)
-    ecost = np.empty(f)
-    eidx = np.empty(f, np.int64)
-    start = np.empty(nseg + 1, np.int64)
+    ecol = work[:f]
+    eidx = work[f:2 * f]
+    start = work[2 * f:2 * f + nseg + 1]
+    c4r = work[2 * f + nseg + 1:2 * f + 2 * nseg + 1]
+    lap = work[2 * f + 2 * nseg + 1:]
+    ecost = fwork[:f]
+    u = fwork[f:f + nseg]
+    v = fwork[f + nseg:f + nseg + nc]
+    spc = fwork[f + nseg + nc:f + nseg + 2 * nc]
     e = 0
     for s in range(nseg):
         start[s] = e
@@ -407,10 +490,8 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
                 eidx[e] = a
                 e += 1
     start[nseg] = e
-    u = np.empty(nseg)
-    v = np.empty(nc)
-    c4r = np.empty(nseg, np.int64)
-    val = _lap_sparse(start, ecol[:e], ecost[:e], nc, u, v, c4r)
+    val = _lap_work(start, ecol[:e], ecost[:e], nc, u, v, c4r, lap[:nc], lap[nc:2 * nc], spc,
+                    bwork[nc:2 * nc], lap[2 * nc:3 * nc], lap[3 * nc:4 * nc], lap[4 * nc:4 * nc + nseg])
     if val == np.inf:
         return np.inf, nseg
     for s in range(nseg):
@@ -434,8 +515,8 @@ def _value(sel: NDArray[np.int64], k: int, lin: NDArray[np.float64], w: NDArray[
 
 def _search(wb: NDArray[np.float64], w: NDArray[np.float64], lin: NDArray[np.float64],
             rows: NDArray[np.int64], comp: NDArray[np.int64], n: int, nc: int, const: float,
-            col_slack: NDArray[np.float64], slack_order: NDArray[np.int64],
-            freebuf: NDArray[np.int64], nfree: NDArray[np.int64], basebuf: NDArray[np.float64],
+            col_slack: NDArray[np.float64], slack_order: NDArray[np.int64], n_zero: NDArray[np.int64],
+            zero_mask: NDArray[np.uint64], arg: NDArray[np.int64], freebuf: NDArray[np.int64], nfree: NDArray[np.int64], basebuf: NDArray[np.float64],
             g: NDArray[np.float64], wsum: NDArray[np.float64], col_fixed: NDArray[np.bool_],
             fix: NDArray[np.int64], childbuf: NDArray[np.int64], nchild: NDArray[np.int64],
             cidx: NDArray[np.int64], bnd: NDArray[np.float64], lohi: NDArray[np.int64],
@@ -450,6 +531,9 @@ def _search(wb: NDArray[np.float64], w: NDArray[np.float64], lin: NDArray[np.flo
     chosen = np.empty(n, np.int64)
     seg = np.empty(p_count + 1, np.int64)
     cand = np.empty(n, np.int64)
+    work = np.empty(2 * p_count + 3 * n + 4 * nc + 1, np.int64)
+    fwork = np.empty(p_count + n + 2 * nc)
+    bwork = np.empty(2 * nc, np.bool_)
     d = ints[0]
     pending = ints[1]
     nodes = ints[2]
@@ -465,8 +549,10 @@ def _search(wb: NDArray[np.float64], w: NDArray[np.float64], lin: NDArray[np.flo
             pending = 0
             nf = nfree[d]
             free = freebuf[d, :nf]
-            val, nseg = _node_bound(wb, basebuf[d], free, rows, comp, nc, n - d, col_slack, slack_order,
-                                    wsum[d], col_fixed, h, chosen, seg)
+            removed = comp[fix[d - 1]] if d > 0 else -1
+            val, nseg = _node_bound(wb, basebuf[d], free, rows, comp, nc, n - d, col_slack, slack_order, n_zero,
+                                    zero_mask, wsum[d], col_fixed, h, chosen, seg, arg[d], arg[d - 1 if d > 0 else 0],
+                                    removed, work, fwork, bwork)
             bound = val + g[d] + const
             if nodes == 1:
                 scal[1] = bound
@@ -622,11 +708,18 @@ def search(hg: HahnGrant, w: NDArray[np.float64], lin: NDArray[np.float64], rows
              np.zeros((n + 1, p_count), np.int64), np.zeros(n + 1, np.int64), np.zeros(n + 1, np.int64),
              np.zeros(n + 1), np.zeros((n + 1, 2), np.int64), best, scal, ints)
     w = np.ascontiguousarray(w, dtype=np.float64)
+    ordered = np.take_along_axis(hg.col_slack, hg.slack_order, axis=1) == 0.0
+    n_zero = np.where(ordered.all(axis=1), nc, np.argmin(ordered, axis=1)).astype(np.int64)  # leading zeros
+    arg = np.empty((n + 1, p_count, n), np.int64)  # each depth's cheapest partners (_node_bound)
+    zero_mask = np.zeros((p_count, (nc + 63) // 64), np.uint64)
+    for p_ in range(p_count):
+        for j in hg.slack_order[p_, :n_zero[p_]]:
+            zero_mask[p_, j // 64] |= np.uint64(1) << np.uint64(j % 64)
     stopped = ""
     while True:
         stop_at = int(ints[2]) + chunk
-        code = _search(hg.c, w, lin, rows, hg.col_index, n, nc, hg.const, hg.col_slack, hg.slack_order,
-                       *state, stop_at, int(node_limit))
+        code = _search(hg.c, w, lin, rows, hg.col_index, n, nc, hg.const, hg.col_slack, hg.slack_order, n_zero,
+                       zero_mask, arg, *state, stop_at, int(node_limit))
         if code == 0:
             break
         if code == 2:
