@@ -19,6 +19,13 @@ alternated so that the machine's load cancels in the ratios, main's consistency 
 tables (``tests/consistency_reference.py``, commit b131dd6) against the current ones on the
 default matcher's own inputs of every pair, checks that both give the same pairs to the bit, and
 times the whole default matcher both ways (issue 13, fifth part).
+
+``--iqp-ab`` (with ``--manifest`` and ``--cache``) times, the same way, main's IQP side (the
+compiled presolve of ``tests/qap_compiled_reference.py``, commit a6655f5, and the numpy pair
+weights) against the current one: every IQP of the default matcher solved both ways (assignment,
+objective, nodes and root bound equal to the bit), then the whole default matcher both ways with
+the triple-table cache emptied before every match (so that only the code differs), and once more
+with the cache as a run over the manifest's pairs leaves it (issue 13, sixth part).
 """
 
 from __future__ import annotations
@@ -80,13 +87,17 @@ class PathCounter(logging.Handler):
 
 def _reference():
     """main's consistency step (``tests/consistency_reference.py``)."""
+    return _reference_module("consistency_reference")
+
+
+def _reference_module(name: str):
+    """A reference module of ``tests/`` (main's code kept for the A/B runs)."""
+    import importlib
     import sys
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    import consistency_reference
-
-    return consistency_reference
+    return importlib.import_module(name)
 
 
 def consistency_ab(manifest: str, cache: str, repeat: int) -> None:
@@ -166,6 +177,84 @@ def consistency_ab(manifest: str, cache: str, repeat: int) -> None:
     print(f"identical step outputs on {same} of {len(pairs)} pairs; identical matcher pairs on all (asserted)")
 
 
+def iqp_ab(manifest: str, cache: str, repeat: int) -> None:
+    """Main's IQP side against the current one, alternated (module docstring)."""
+    import hiercorr.consistency as consistency
+    import hiercorr.iqp as iqp
+    import hiercorr.qap as qap
+    from hiercorr.bench.manifest import load_manifest
+
+    ref = _reference_module("qap_compiled_reference")
+    new_kernels, new_from, new_cache = qap.qap_compiled, iqp._COMPILED_FROM, consistency.TABLE_CACHE_SIZE
+    assert ref.available() and new_kernels.available(), "--iqp-ab needs numba"
+
+    def use(main: bool, table_cache: bool = False) -> None:
+        qap.qap_compiled = ref if main else new_kernels
+        iqp._COMPILED_FROM = 1 << 62 if main else new_from
+        consistency.TABLE_CACHE_SIZE = new_cache if table_cache else 0
+        consistency._tables.clear()
+
+    pipe = Pipeline({}, cache_dir=cache)
+    matcher, solver = pipe.plugin("matching"), pipe.plugin("solver")
+    pairs = [(p, pipe.prepare(p.source.mesh), pipe.prepare(p.target.mesh)) for p in load_manifest(manifest).pairs]
+    problems: list[list] = []
+
+    class Capture:  # the default solver, keeping each pair's IQPs
+        def solve(self, problem):
+            problems[-1].append(problem)
+            return solver.solve(problem)
+
+    for _, a, b in pairs:
+        problems.append([])
+        use(True)
+        matcher.match(a, b, Capture())  # also loads numba's caches before any timing
+        use(False)
+        matcher.match(a, b, solver)
+    rows, n_iqp = [], 0
+    for (entry, a, b), probs in zip(pairs, problems):
+        s_old, s_new, m_old, m_new = [], [], [], []
+        for _ in range(repeat):
+            use(True)
+            t0 = time.perf_counter()
+            old = [solver.solve(p) for p in probs]
+            t1 = time.perf_counter()
+            r_old = matcher.match(a, b, solver)
+            t2 = time.perf_counter()
+            use(False)
+            t3 = time.perf_counter()
+            new = [solver.solve(p) for p in probs]
+            t4 = time.perf_counter()
+            r_new = matcher.match(a, b, solver)
+            t5 = time.perf_counter()
+            s_old.append(t1 - t0)
+            m_old.append(t2 - t1)
+            s_new.append(t4 - t3)
+            m_new.append(t5 - t4)
+            for x, y in zip(old, new):
+                assert np.array_equal(x.assignment, y.assignment) and x.objective == y.objective, (x, y)
+                assert x.status == y.status and x.message.split(" (")[0] == y.message.split(" (")[0]
+            assert np.array_equal(r_old.pairs.source, r_new.pairs.source)
+            assert np.array_equal(r_old.pairs.target, r_new.pairs.target)
+            assert np.array_equal(r_old.pairs.cost, r_new.pairs.cost)
+        n_iqp += len(probs)
+        rows.append([f"{entry.source.name}:{entry.target.name}", len(probs), np.median(s_old) * 1e3,
+                     np.median(s_new) * 1e3, np.median(s_old) / np.median(s_new), np.median(m_old) * 1e3,
+                     np.median(m_new) * 1e3, np.median(m_old) / np.median(m_new)])
+    use(False, table_cache=True)  # the table cache as one pass over the pairs leaves it
+    warm = []
+    for _, a, b in pairs:
+        t0 = time.perf_counter()
+        matcher.match(a, b, solver)
+        warm.append(time.perf_counter() - t0)
+    for row, t in zip(rows, warm):
+        row.append(t * 1e3)
+    rows.append(["median", float(np.median([r[1] for r in rows]))]
+                + [float(np.median([r[i] for r in rows])) for i in range(2, 9)])
+    print(table(["pair", "IQPs", "IQPs main ms", "IQPs now ms", "main / now", "matcher main ms",
+                 "matcher now ms", "matcher main / now", "matcher now, table cache ms"], rows))
+    print(f"{n_iqp} IQPs: identical assignments, objectives, paths; identical matcher pairs (asserted)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--pairs", nargs="+", default=["cat1:cat0", "centaur1:centaur0", "dog1:dog0", "horse5:horse0"])
@@ -175,8 +264,15 @@ def main() -> None:
     ap.add_argument("--manifest", default=None, help="take every pair of this manifest instead of --pairs")
     ap.add_argument("--consistency-ab", action="store_true",
                     help="main's consistency step against the current one (needs --manifest and --cache)")
-    ap.add_argument("--repeat", type=int, default=5, help="alternations per pair of --consistency-ab")
+    ap.add_argument("--iqp-ab", action="store_true",
+                    help="main's IQP side against the current one (needs --manifest and --cache)")
+    ap.add_argument("--repeat", type=int, default=5, help="alternations per pair of --consistency-ab / --iqp-ab")
     args = ap.parse_args()
+    if args.iqp_ab:
+        if not (args.manifest and args.cache):
+            ap.error("--iqp-ab needs --manifest and --cache")
+        iqp_ab(args.manifest, args.cache, args.repeat)
+        return
     if args.consistency_ab:
         if not (args.manifest and args.cache):
             ap.error("--consistency-ab needs --manifest and --cache")

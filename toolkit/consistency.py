@@ -23,7 +23,10 @@ Pure functions on arrays; the matchers call :func:`refine_pairs`.
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -47,12 +50,49 @@ Tables = tuple[NDArray[np.float64], NDArray[np.float64]]
 of the source's and of the target's frames."""
 
 
+TABLE_CACHE_SIZE = 4
+"""Triple tables kept (8 MB each at 100 keypoints) for frames seen again: a shape matched
+against several others (a null shape against its poses, one shape under several methods)
+pays its table once (issue 13, sixth part)."""
+
+_tables: OrderedDict[bytes, NDArray[np.float64]] = OrderedDict()
+_tables_lock = threading.Lock()
+
+
+def _frames_key(frames: Frames) -> bytes:
+    """A digest of the frames' exact contents (shapes, dtypes and bytes)."""
+    h = hashlib.blake2b(digest_size=20)
+    for a in frames:
+        arr = np.ascontiguousarray(a)
+        h.update(f"{arr.dtype.str}{arr.shape}".encode())
+        h.update(memoryview(arr).cast("B"))
+    return h.digest()
+
+
+def _table(frames: Frames) -> NDArray[np.float64]:
+    """:func:`hiercorr.orientation.triple_table` of ``frames``, from the cache when the same
+    frames (to the bit) were seen lately; read-only."""
+    key = _frames_key(frames)
+    with _tables_lock:
+        hit = _tables.get(key)
+        if hit is not None:
+            _tables.move_to_end(key)
+            return hit
+    table = triple_table(*frames)
+    table.flags.writeable = False
+    with _tables_lock:
+        _tables[key] = table
+        while len(_tables) > TABLE_CACHE_SIZE:
+            _tables.popitem(last=False)
+    return table
+
+
 def triple_tables(frames_s: Frames | None, frames_t: Frames | None, triples: Tables | None = None) -> Tables | None:
-    """The triple tables of both shapes (None without both frames), computed once a match;
-    ``triples`` when given."""
+    """The triple tables of both shapes (None without both frames), computed once a match and
+    kept for the last :data:`TABLE_CACHE_SIZE` frames seen (read-only); ``triples`` when given."""
     if frames_s is None or frames_t is None:
         return None
-    return triples if triples is not None else (triple_table(*frames_s), triple_table(*frames_t))
+    return triples if triples is not None else (_table(frames_s), _table(frames_t))
 
 
 @dataclass(frozen=True)

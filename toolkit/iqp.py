@@ -32,6 +32,10 @@ from .errors import SolverError
 
 __all__ = ["IQPProblem", "IQPSolution", "Status", "candidate_mask"]
 
+_COMPILED_FROM = 32
+"""Lists of at least this many assignments get their weights from the compiled kernel (the
+same numbers, issue 13's sixth part); below it numpy is as fast and imports no numba."""
+
 Status = Literal["optimal", "feasible", "heuristic"]
 """``optimal``: proven optimal. ``feasible``: stopped early (time limit) with its best
 incumbent. ``heuristic``: a method that makes no claim of optimality (lap, game)."""
@@ -155,6 +159,13 @@ class IQPProblem:
         """
         r = np.asarray(rows, dtype=np.int64).reshape(-1)
         c = np.asarray(cols, dtype=np.int64).reshape(-1)
+        if r.size >= _COMPILED_FROM and (r.size == 0 or (r.min() >= 0 and r.max() < self.shape[0]
+                                                         and c.min() >= 0 and c.max() < self.shape[1])):
+            from . import qap_compiled  # numba only for the problems large enough to gain from it
+
+            if qap_compiled.available():
+                return qap_compiled.pair_weights(self.dist_a, self.dist_b, r, c, self.alpha, self.orient_a,
+                                                 self.orient_b, self.orient_weight)
         w = self.alpha * np.abs(self.dist_a[np.ix_(r, r)] - self.dist_b[np.ix_(c, c)])
         if self.orient_a is not None and self.orient_weight > 0 and self.orient_a.shape[0] > 0:
             acc = np.zeros_like(w)

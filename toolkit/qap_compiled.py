@@ -25,11 +25,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["available", "disable", "HahnGrant", "lap_duals", "hahn_grant", "search"]
+__all__ = ["available", "disable", "HahnGrant", "lap_duals", "hahn_grant", "search", "pair_weights"]
 
 log = logging.getLogger(__name__)
 
-_KERNELS = ("_lap_work", "_lap_sparse", "_hahn_grant", "_popcount", "_node_bound", "_value", "_search")
+_KERNELS = ("_pair_weights", "_lap_work", "_lap_sparse", "_hahn_grant", "_popcount", "_node_bound", "_value", "_search")
 _ready: list[bool] = []  # [] until the first available(); then [True] or [False]
 
 
@@ -91,6 +91,51 @@ class HahnGrant:
     lead_slack: NDArray[np.float64]
     col_index: NDArray[np.int64]
     slack_order: NDArray[np.int64]
+
+
+def _pair_weights(dist_a: NDArray[np.float64], dist_b: NDArray[np.float64], r: NDArray[np.int64],
+                  c: NDArray[np.int64], alpha: float, orient_a: NDArray[np.float64], orient_b: NDArray[np.float64],
+                  orient_weight: float, out: NDArray[np.float64]) -> None:
+    p_count = r.size
+    n_ch = orient_a.shape[0]
+    for k in range(p_count):
+        rk, ck = r[k], c[k]
+        for m in range(p_count):
+            rm, cm = r[m], c[m]
+            if rk == rm or ck == cm:
+                out[k, m] = 0.0
+                continue
+            x = alpha * abs(dist_a[rk, rm] - dist_b[ck, cm])
+            if n_ch > 0:
+                acc = 0.0
+                for q in range(n_ch):
+                    acc += abs(orient_a[q, rk, rm] - orient_b[q, ck, cm])
+                x += orient_weight * acc / n_ch
+            out[k, m] = x
+
+
+def pair_weights(dist_a: NDArray[np.float64], dist_b: NDArray[np.float64], rows: NDArray[np.int64],
+                 cols: NDArray[np.int64], alpha: float, orient_a: NDArray[np.float64] | None,
+                 orient_b: NDArray[np.float64] | None, orient_weight: float) -> NDArray[np.float64]:
+    """:meth:`hiercorr.iqp.IQPProblem.pair_weights` in one pass (compiled: call :func:`available`
+    first): the same operations entry by entry (``alpha |a - b|``, then the channels summed in
+    order, times ``orient_weight``, divided by their number), so the same bits, without the
+    (P, P) temporaries. ``orient_a`` None (or ``orient_weight`` 0): no orientation term.
+
+    Returns
+    -------
+    (P, P) float64
+    """
+    r = np.ascontiguousarray(rows, dtype=np.int64)
+    c = np.ascontiguousarray(cols, dtype=np.int64)
+    if orient_a is None or orient_b is None or not orient_weight > 0:
+        oa = ob = np.zeros((0, 1, 1))
+    else:
+        oa, ob = np.ascontiguousarray(orient_a, dtype=np.float64), np.ascontiguousarray(orient_b, dtype=np.float64)
+    out = np.empty((r.size, r.size))
+    _pair_weights(np.ascontiguousarray(dist_a, dtype=np.float64), np.ascontiguousarray(dist_b, dtype=np.float64),
+                  r, c, float(alpha), oa, ob, float(orient_weight), out)
+    return out
 
 
 def _lap_sparse(start: NDArray[np.int64], ecol: NDArray[np.int64], ecost: NDArray[np.float64], nc: int,
@@ -711,10 +756,14 @@ def search(hg: HahnGrant, w: NDArray[np.float64], lin: NDArray[np.float64], rows
     ordered = np.take_along_axis(hg.col_slack, hg.slack_order, axis=1) == 0.0
     n_zero = np.where(ordered.all(axis=1), nc, np.argmin(ordered, axis=1)).astype(np.int64)  # leading zeros
     arg = np.empty((n + 1, p_count, n), np.int64)  # each depth's cheapest partners (_node_bound)
+    rank = np.empty_like(hg.slack_order)
+    np.put_along_axis(rank, hg.slack_order, np.arange(nc, dtype=np.int64)[None, :], axis=1)
+    lead = rank < n_zero[:, None]  # (P, nc): the columns of each pair's zero-slack lead
     zero_mask = np.zeros((p_count, (nc + 63) // 64), np.uint64)
-    for p_ in range(p_count):
-        for j in hg.slack_order[p_, :n_zero[p_]]:
-            zero_mask[p_, j // 64] |= np.uint64(1) << np.uint64(j % 64)
+    for w_ in range(zero_mask.shape[1]):
+        part = lead[:, 64 * w_:64 * w_ + 64]
+        bits = np.left_shift(np.uint64(1), np.arange(part.shape[1], dtype=np.uint64))
+        zero_mask[:, w_] = np.bitwise_or.reduce(np.where(part, bits[None, :], np.uint64(0)), axis=1)
     stopped = ""
     while True:
         stop_at = int(ints[2]) + chunk
