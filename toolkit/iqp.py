@@ -32,7 +32,7 @@ from .errors import SolverError
 
 __all__ = ["IQPProblem", "IQPSolution", "Status", "candidate_mask"]
 
-_COMPILED_FROM = 32
+_COMPILED_FROM = 8
 """Lists of at least this many assignments get their weights from the compiled kernel (the
 same numbers, issue 13's sixth part); below it numpy is as fast and imports no numba."""
 
