@@ -248,8 +248,12 @@ def iqp_ab(manifest: str, cache: str, repeat: int) -> None:
         warm.append(time.perf_counter() - t0)
     for row, t in zip(rows, warm):
         row.append(t * 1e3)
-    rows.append(["median", float(np.median([r[1] for r in rows]))]
-                + [float(np.median([r[i] for r in rows])) for i in range(2, 9)])
+    body = list(rows)
+    rows.append(["median", float(np.median([r[1] for r in body]))]
+                + [float(np.median([r[i] for r in body])) for i in range(2, 9)])
+    total = [float(np.sum([r[i] for r in body])) for i in range(1, 9)]
+    total[3], total[6] = total[1] / total[2], total[4] / total[5]  # ratios of the sums
+    rows.append(["sum"] + total)
     print(table(["pair", "IQPs", "IQPs main ms", "IQPs now ms", "main / now", "matcher main ms",
                  "matcher now ms", "matcher main / now", "matcher now, table cache ms"], rows))
     print(f"{n_iqp} IQPs: identical assignments, objectives, paths; identical matcher pairs (asserted)")

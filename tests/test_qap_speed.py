@@ -143,7 +143,7 @@ def _frames(k: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_the_triple_table_cache_returns_the_same_table_read_only(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(consistency, "TABLE_CACHE_SIZE", 2)
+    monkeypatch.setattr(consistency, "TABLE_CACHE_SIZE", 2)  # the default too
     consistency._tables.clear()
     fa, fb, fc = _frames(9, 0), _frames(9, 1), _frames(9, 2)
     ta, tb = consistency.triple_tables(fa, fb)

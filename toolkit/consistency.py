@@ -50,10 +50,10 @@ Tables = tuple[NDArray[np.float64], NDArray[np.float64]]
 of the source's and of the target's frames."""
 
 
-TABLE_CACHE_SIZE = 4
+TABLE_CACHE_SIZE = 2
 """Triple tables kept (8 MB each at 100 keypoints) for frames seen again: a shape matched
-against several others (a null shape against its poses, one shape under several methods)
-pays its table once (issue 13, sixth part)."""
+against several others in a row (a null shape against its poses, a pair under several methods)
+pays its table once (issue 13, sixth part; ~3% of the default matcher's time on TOSCA)."""
 
 _tables: OrderedDict[bytes, NDArray[np.float64]] = OrderedDict()
 _tables_lock = threading.Lock()
