@@ -24,8 +24,9 @@ times the whole default matcher both ways (issue 13, fifth part).
 compiled presolve of ``tests/qap_compiled_reference.py``, commit a6655f5, and the numpy pair
 weights) against the current one: every IQP of the default matcher solved both ways (assignment,
 objective, nodes and root bound equal to the bit), then the whole default matcher both ways with
-the triple-table cache emptied before every match (so that only the code differs), and once more
-with the cache as a run over the manifest's pairs leaves it (issue 13, sixth part).
+the triple-table cache emptied before every match (so that only the code differs), and the
+current one again in passes over the manifest's pairs with the cache as such a pass leaves it
+(issue 13, sixth part).
 """
 
 from __future__ import annotations
@@ -240,14 +241,15 @@ def iqp_ab(manifest: str, cache: str, repeat: int) -> None:
         rows.append([f"{entry.source.name}:{entry.target.name}", len(probs), np.median(s_old) * 1e3,
                      np.median(s_new) * 1e3, np.median(s_old) / np.median(s_new), np.median(m_old) * 1e3,
                      np.median(m_new) * 1e3, np.median(m_old) / np.median(m_new)])
-    use(False, table_cache=True)  # the table cache as one pass over the pairs leaves it
-    warm = []
-    for _, a, b in pairs:
-        t0 = time.perf_counter()
-        matcher.match(a, b, solver)
-        warm.append(time.perf_counter() - t0)
+    warm: list[list[float]] = [[] for _ in pairs]
+    for _ in range(repeat):  # the table cache as a pass over the pairs leaves it (emptied first)
+        use(False, table_cache=True)
+        for k, (_, a, b) in enumerate(pairs):
+            t0 = time.perf_counter()
+            matcher.match(a, b, solver)
+            warm[k].append(time.perf_counter() - t0)
     for row, t in zip(rows, warm):
-        row.append(t * 1e3)
+        row.append(float(np.median(t)) * 1e3)
     body = list(rows)
     rows.append(["median", float(np.median([r[1] for r in body]))]
                 + [float(np.median([r[i] for r in body])) for i in range(2, 9)])

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import qap_compiled_reference as reference
 
 import hiercorr.consistency as consistency
 import hiercorr.iqp as iqp
@@ -19,8 +20,6 @@ from hiercorr.conformance import random_iqp
 from hiercorr.iqp import IQPProblem
 from hiercorr.orientation import triple_table
 from hiercorr.qap import _blocked, branch_and_bound, linear_assignment, local_search, pair_space
-
-import qap_compiled_reference as reference
 
 pytestmark = pytest.mark.skipif(not (qap_compiled.available() and reference.available()),
                                 reason="numba is not installed")
