@@ -53,7 +53,7 @@ of the source's and of the target's frames."""
 TABLE_CACHE_SIZE = 2
 """Triple tables kept (8 MB each at 100 keypoints) for frames seen again: a shape matched
 against several others in a row (a null shape against its poses, a pair under several methods)
-pays its table once (issue 13, sixth part; ~3% of the default matcher's time on TOSCA)."""
+pays its table once (issue 13, sixth part; about 2.5% of the default matcher on TOSCA)."""
 
 _tables: OrderedDict[bytes, NDArray[np.float64]] = OrderedDict()
 _tables_lock = threading.Lock()
@@ -65,7 +65,7 @@ def _frames_key(frames: Frames) -> bytes:
     for a in frames:
         arr = np.ascontiguousarray(a)
         h.update(f"{arr.dtype.str}{arr.shape}".encode())
-        h.update(memoryview(arr).cast("B"))
+        h.update(arr.tobytes())
     return h.digest()
 
 
