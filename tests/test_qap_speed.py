@@ -160,3 +160,9 @@ def test_the_triple_table_cache_returns_the_same_table_read_only(monkeypatch: py
     t1 = consistency.triple_tables(fa, fb)[0]
     assert consistency.triple_tables(fa, fb)[0] is not t1 and np.array_equal(t1, ta)
     consistency._tables.clear()
+
+
+def test_the_search_without_its_partner_table_is_mains_to_the_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(qap_compiled, "PARTNER_TABLE_LIMIT", 0)  # as for a problem too large for it
+    _same_search(_near_isometric(24, 90, 4, 4))
+    _same_search(_leaf())

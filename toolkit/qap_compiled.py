@@ -29,6 +29,10 @@ __all__ = ["available", "disable", "HahnGrant", "lap_duals", "hahn_grant", "sear
 
 log = logging.getLogger(__name__)
 
+PARTNER_TABLE_LIMIT = 1 << 23
+"""Most entries ((n + 1) P n, int32) of the search's table of cheapest partners; a larger problem
+(e.g. a flat 300-keypoint IQP) scans every node's partners instead (the same numbers, slower)."""
+
 _KERNELS = ("_pair_weights", "_lap_work", "_lap_sparse", "_hahn_grant", "_popcount", "_node_bound", "_value", "_search")
 _ready: list[bool] = []  # [] until the first available(); then [True] or [False]
 
@@ -418,8 +422,8 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
                 rows: NDArray[np.int64], comp: NDArray[np.int64], nc: int, n_free_rows: int,
                 col_slack: NDArray[np.float64], slack_order: NDArray[np.int64], n_zero: NDArray[np.int64],
                 zero_mask: NDArray[np.uint64], wsum: NDArray[np.float64], col_fixed: NDArray[np.bool_], h: NDArray[np.float64],
-                chosen: NDArray[np.int64], seg: NDArray[np.int64], arg: NDArray[np.int64],
-                parent: NDArray[np.int64], removed_col: int, work: NDArray[np.int64],
+                chosen: NDArray[np.int64], seg: NDArray[np.int64], arg: NDArray[np.int32],
+                parent: NDArray[np.int32], keep: bool, removed_col: int, work: NDArray[np.int64],
                 fwork: NDArray[np.float64], bwork: NDArray[np.bool_]) -> tuple[float, int]:
     """One node of :func:`hiercorr.qap.branch_and_bound` in the Hahn-Grant form: fills the free
     pairs' bound costs ``h`` (Gilmore-Lawler plus their column slacks; the assignment over them
@@ -428,13 +432,15 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
     without the fixed part, the number of free rows), +inf when no completion exists.
 
     ``arg[p, r]`` gets free pair ``p``'s cheapest partner among row ``r``'s free pairs (-1: none
-    finite). A child's free pairs are its parent's less the branched row and the pairs in the
-    column the branch fixed (``removed_col``; -1 at the root), so its minima are the parent's
-    (``parent``, the parent's ``arg``) except where that partner was removed: the same numbers
-    as scanning every partner, from about nseg reads a pair instead of f. ``n_zero[p]``: how many
-    of the pair's columns lead ``slack_order`` with a slack of exactly 0 (adding them changes
-    nothing), ``zero_mask[p]`` those columns as bits (64 a word): the slack sum skips them and
-    stops when the columns it must still add are all counted; the same terms in the same order. ``work`` (2 P + 3 n + 4 nc + 1), ``fwork`` (P + n + 2 nc) and ``bwork`` (2 nc): scratch."""
+    finite; written only if ``keep``). A child's free pairs are its parent's less the branched
+    row and the pairs in the column the branch fixed (``removed_col``; -1 at the root), so its
+    minima are the parent's (``parent``, the parent's ``arg``) except where that partner was
+    removed: the same numbers as scanning every partner, from about nseg reads a pair instead of
+    f. ``n_zero[p]``: how many of the pair's columns lead ``slack_order`` with a slack of
+    exactly 0 (adding them changes nothing), ``zero_mask[p]`` those columns as bits (64 a word):
+    the slack sum skips them and stops when the columns it must still add are all counted; the
+    same terms in the same order. ``work`` (2 P + 3 n + 4 nc + 1), ``fwork`` (P + n + 2 nc) and
+    ``bwork`` (2 nc): scratch."""
     f = free.size
     nseg = 0
     for t in range(f):
@@ -492,7 +498,8 @@ def _node_bound(wb: NDArray[np.float64], base: NDArray[np.float64], free: NDArra
                         q = free[b]
                 if not m < np.inf:
                     q = -1
-            arg[p, r] = q
+            if keep:
+                arg[p, r] = q
             tot += m
         if tot < np.inf:
             # the pair's columns by increasing slack: the first ``rest`` free ones and every dead
@@ -561,7 +568,7 @@ def _value(sel: NDArray[np.int64], k: int, lin: NDArray[np.float64], w: NDArray[
 def _search(wb: NDArray[np.float64], w: NDArray[np.float64], lin: NDArray[np.float64],
             rows: NDArray[np.int64], comp: NDArray[np.int64], n: int, nc: int, const: float,
             col_slack: NDArray[np.float64], slack_order: NDArray[np.int64], n_zero: NDArray[np.int64],
-            zero_mask: NDArray[np.uint64], arg: NDArray[np.int64], freebuf: NDArray[np.int64], nfree: NDArray[np.int64], basebuf: NDArray[np.float64],
+            zero_mask: NDArray[np.uint64], arg: NDArray[np.int32], freebuf: NDArray[np.int64], nfree: NDArray[np.int64], basebuf: NDArray[np.float64],
             g: NDArray[np.float64], wsum: NDArray[np.float64], col_fixed: NDArray[np.bool_],
             fix: NDArray[np.int64], childbuf: NDArray[np.int64], nchild: NDArray[np.int64],
             cidx: NDArray[np.int64], bnd: NDArray[np.float64], lohi: NDArray[np.int64],
@@ -594,9 +601,11 @@ def _search(wb: NDArray[np.float64], w: NDArray[np.float64], lin: NDArray[np.flo
             pending = 0
             nf = nfree[d]
             free = freebuf[d, :nf]
-            removed = comp[fix[d - 1]] if d > 0 else -1
+            keep = arg.shape[0] > 1  # else (a large problem) every node scans, keeping nothing
+            removed = comp[fix[d - 1]] if d > 0 and keep else -1
             val, nseg = _node_bound(wb, basebuf[d], free, rows, comp, nc, n - d, col_slack, slack_order, n_zero,
-                                    zero_mask, wsum[d], col_fixed, h, chosen, seg, arg[d], arg[d - 1 if d > 0 else 0],
+                                    zero_mask, wsum[d], col_fixed, h, chosen, seg, arg[d if keep else 0],
+                                    arg[d - 1 if d > 0 and keep else 0], keep,
                                     removed, work, fwork, bwork)
             bound = val + g[d] + const
             if nodes == 1:
@@ -755,7 +764,9 @@ def search(hg: HahnGrant, w: NDArray[np.float64], lin: NDArray[np.float64], rows
     w = np.ascontiguousarray(w, dtype=np.float64)
     ordered = np.take_along_axis(hg.col_slack, hg.slack_order, axis=1) == 0.0
     n_zero = np.where(ordered.all(axis=1), nc, np.argmin(ordered, axis=1)).astype(np.int64)  # leading zeros
-    arg = np.empty((n + 1, p_count, n), np.int64)  # each depth's cheapest partners (_node_bound)
+    size = (n + 1) * p_count * n
+    # each depth's cheapest partners (_node_bound); without them past PARTNER_TABLE_LIMIT entries
+    arg = np.empty((n + 1, p_count, n) if size <= PARTNER_TABLE_LIMIT else (1, 1, 1), np.int32)
     rank = np.empty_like(hg.slack_order)
     np.put_along_axis(rank, hg.slack_order, np.arange(nc, dtype=np.int64)[None, :], axis=1)
     lead = rank < n_zero[:, None]  # (P, nc): the columns of each pair's zero-slack lead
