@@ -1,9 +1,10 @@
 """Time and peak memory of the fmap refiner at 10k and 50k working-mesh vertices (issue 12).
 
 A torus grid of n vertices and its re-indexed, rigidly moved twin (the exact map is known),
-100 Laplace-Beltrami eigenpairs each, 60 exact seed pairs. Peak memory is the largest
-allocation tracked by tracemalloc (numpy reports its buffers to it) during ``refine``; the
-spectra themselves (n x 100 float64 each) are inputs and not counted. One BLAS thread. The
+160 Laplace-Beltrami eigenpairs each (the default preparation: 100, extended by
+``extend_spectrum`` as ``[spectrum] refine_eigenpairs`` asks), 60 exact seed pairs. Peak memory
+is the largest allocation tracked by tracemalloc (numpy reports its buffers to it) during
+``refine``; the spectra themselves (n x 160 float64 each) are inputs and not counted. One BLAS thread. The
 second session's refiner (no orientation restarts, 4 extraction cells) is timed in the same
 process as the baseline of the ratio.
 
@@ -23,7 +24,8 @@ from hiercorr.fmap import grid_sample
 from hiercorr.mesh import Mesh
 from hiercorr.plugins.refiners import FunctionalMapRefiner
 from hiercorr.results import Correspondences, KeypointMatches, Keypoints
-from hiercorr.spectral import eigenpairs
+from hiercorr.config import CORE_DEFAULTS
+from hiercorr.spectral import eigenpairs, extend_spectrum
 
 
 def torus(n: int) -> Mesh:
@@ -42,7 +44,8 @@ def torus(n: int) -> Mesh:
 
 
 def shape(mesh: Mesh, keypoints: np.ndarray) -> SimpleNamespace:
-    spec = eigenpairs(mesh.vertices, mesh.faces, 100)
+    spec = eigenpairs(mesh.vertices, mesh.faces, CORE_DEFAULTS["spectrum"]["n_eigenpairs"])
+    spec = extend_spectrum(mesh.vertices, mesh.faces, spec, CORE_DEFAULTS["spectrum"]["refine_eigenpairs"])
     return SimpleNamespace(mesh=mesh, spectrum=spec, keypoints=Keypoints(keypoints, np.zeros(keypoints.size)))
 
 
