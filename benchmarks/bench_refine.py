@@ -20,11 +20,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from hiercorr.config import CORE_DEFAULTS
 from hiercorr.fmap import grid_sample
 from hiercorr.mesh import Mesh
 from hiercorr.plugins.refiners import FunctionalMapRefiner
 from hiercorr.results import Correspondences, KeypointMatches, Keypoints
-from hiercorr.config import CORE_DEFAULTS
 from hiercorr.spectral import eigenpairs, extend_spectrum
 
 

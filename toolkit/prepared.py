@@ -45,9 +45,8 @@ class PreparedShape:
         sqrt(area) of the working mesh before scaling: multiply normalised distances by it to
         get the user's units.
     spectrum : Spectrum
-        Every prepared eigenpair (``[spectrum] n_eigenpairs`` or ``refine_eigenpairs``, whichever
-        is larger): the refiners' basis.
-        Laplace-Beltrami eigenpairs of the working mesh.
+        Laplace-Beltrami eigenpairs of the working mesh: every prepared one (``[spectrum]
+        n_eigenpairs`` or ``refine_eigenpairs``, whichever is larger), the refiners' basis.
     keypoints : Keypoints
         Keypoints on the working mesh that survived the density filter.
     geodesics : (k, k) float64
@@ -74,6 +73,9 @@ class PreparedShape:
         matcher's orientation terms are off for this shape).
     normals : (k, 3) float64 or None
         Outward unit normal at each keypoint (with ``directions``).
+    n_descriptor_eigenpairs : int
+        How many of ``spectrum``'s eigenpairs the descriptors and spectral distances were
+        computed from (:attr:`descriptor_spectrum`); 0 means all of them.
     """
 
     original: Mesh

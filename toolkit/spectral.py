@@ -300,14 +300,13 @@ def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k
     ``lambda_k0 (1 + k / k0) / 2``), asking for ``1.3 (k - k0) + 10`` eigenpairs nearest the
     shift, so that the window reaches below ``lambda_k0``; only those in the inner 80% of its
     reach above the shift are kept (a Krylov solve finds the copies of a repeated eigenvalue at
-    the window's edge last). Its eigenvectors that lie in the span
-    of the given ones (the overlap) are recognised by their M-projection and dropped, by groups
-    of equal eigenvalues so that a repeated eigenvalue split between the two solves is handled;
-    the overlap also proves that no eigenpair between the two windows is missed. Without an
-    overlap, or with too few eigenpairs inside (Weyl's law off for this mesh), the window is
-    widened, and after three tries
-    everything is solved at once. On a 10k-vertex mesh, 100 -> 160 costs about 0.75x the first
-    solve, against about 2.3x for solving for 160 again (docs/paper-reading.md, "Issue 12,
+    the window's edge last). Its eigenvectors that lie in the span of the given ones (the
+    overlap) are recognised by their M-projection and dropped, by groups of equal eigenvalues,
+    so that a repeated eigenvalue split between the two solves is handled; the overlap also
+    proves that no eigenpair between the two windows is missed. Without an overlap, or with too
+    few eigenpairs inside (Weyl's law off for this mesh), the window is widened, and after three
+    tries everything is solved at once. On a 10k-vertex mesh, 100 -> 160 costs about 0.7x the
+    first solve, against 2.1-2.7x for solving for 160 again (docs/paper-reading.md, "Issue 12,
     fifth session"). The first ``k0`` eigenpairs are returned unchanged (the same arrays), so
     descriptors computed from them do not move.
 
@@ -341,13 +340,10 @@ def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k
     if spectrum.eigenvectors.shape[0] != n:
         raise SpectralError(f"the spectrum has {spectrum.eigenvectors.shape[0]} vertices, the mesh {n}")
     phi0, mass, top = spectrum.eigenvectors, spectrum.mass, float(spectrum.eigenvalues[-1])
-    if n <= DENSE_MAX_VERTICES or top <= 0.0:
-        full = eigenpairs(v, f, k)
-        return _appended(spectrum, full.eigenvalues[k0:], full.eigenvectors[:, k0:])
     L = cotangent_laplacian(v, f)
     extra = k - k0
     with threadpool_limits(limits=1):
-        for attempt in range(3):
+        for attempt in range(3 if n > DENSE_MAX_VERTICES and top > 0.0 else 0):
             want = min(int((1.3 + 0.5 * attempt) * extra) + 10, n - 2)
             sigma = top * (1.0 + k / k0) / 2.0 * (1.0 + 0.01 * attempt)  # moved a little on a retry
             try:
@@ -365,9 +361,8 @@ def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k
                 return _appended(spectrum, new_lam[:extra], new_phi)
             log.debug("extend_spectrum: window %d at sigma %.4g: overlap %s, %d new of %d; widening",
                       want, sigma, overlap, new_lam.size, extra)
-    full = eigenpairs(v, f, k)
-    lam, phi = full.eigenvalues, full.eigenvectors
-    new_lam, new_phi, _ = _outside_span(lam, phi, phi0, mass, top)
+    full = eigenpairs(v, f, k)  # small meshes (the dense path), or every window failed
+    new_lam, new_phi, _ = _outside_span(full.eigenvalues, full.eigenvectors, phi0, mass, top)
     return _appended(spectrum, new_lam[:extra], _fix_signs(new_phi[:, :extra]))
 
 
