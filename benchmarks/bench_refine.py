@@ -68,7 +68,7 @@ def main() -> None:
         matches = KeypointMatches(Correspondences(np.arange(kp_t.size), np.arange(kp_t.size),
                                                   z.astype(np.int64), z))
         ref = FunctionalMapRefiner()
-        base = FunctionalMapRefiner(orientation_rounds=0, n_cells=4)
+        base = FunctionalMapRefiner(k_init=15, orientation_rounds=0, n_cells=4)
         ref.refine(a, b, matches)  # warm-up (imports, caches)
         times: dict[str, float] = {}
         for label, r in (("default", ref), ("base", base), ("default", ref), ("base", base)):

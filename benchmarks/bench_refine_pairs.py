@@ -7,7 +7,7 @@ time is kept. One BLAS thread (the refiner sets it). Ratios are to the fourth an
 sessions' refiners timed in the same process:
 
 - ``default``: today's refiner (polish steps at k = 120, 160 on the 160-eigenpair basis);
-- ``fourth``: the fourth session's (polish steps at k = 90, 100);
+- ``fourth``: the fourth session's (k_init = 15, polish steps at k = 90, 100);
 - ``third``: the third session's (no mirror restarts, every restart grown to ``k_final``, no
   polish steps);
 - ``second``: the second session's (no orientation restarts, 4 extraction cells).
@@ -28,9 +28,9 @@ from hiercorr.plugins.refiners import FunctionalMapRefiner
 
 REFINERS = {
     "default": FunctionalMapRefiner(),
-    "fourth": FunctionalMapRefiner(polish_k=(90, 100)),
-    "third": FunctionalMapRefiner(mirror_restarts=False, restart_judge_k=0, polish_k=()),
-    "second": FunctionalMapRefiner(orientation_rounds=0, n_cells=4),
+    "fourth": FunctionalMapRefiner(k_init=15, polish_k=(90, 100)),
+    "third": FunctionalMapRefiner(k_init=15, mirror_restarts=False, restart_judge_k=0, polish_k=()),
+    "second": FunctionalMapRefiner(k_init=15, orientation_rounds=0, n_cells=4),
 }
 
 
