@@ -117,10 +117,10 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
     Parameters
     ----------
     k_init : int
-        Basis size of the first functional map, fitted to the landmarks. 20 (15 until the fifth
-        session): tosca5k dense 0.0196 -> 0.0147 (centaur1's swapped hind legs repaired, 0.072 ->
-        0.019), tosca 0.0145 -> 0.0144, topkids 0.176 -> 0.172, noise 0.0106 -> 0.0085, shot
-        noise 0.0228 -> 0.0253 (docs/paper-reading.md, "Issue 12, fifth session").
+        Basis size of the first functional map, fitted to the landmarks. 20 repairs tosca5k
+        centaur1 (dense 0.072 -> 0.019; the set 0.0196 -> 0.0147) but loses on the SHREC'10-style
+        set (168 pairs, dense 0.0178 -> 0.0212: shot noise, holes, micro-holes), so 15 stays
+        (docs/paper-reading.md, "Issue 12, fifth session").
     k_final : int
         Basis size ZoomOut grows to (clipped to the prepared spectra's size).
     step : int
@@ -204,7 +204,6 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
     """
 
     name: ClassVar[str] = "fmap"
-    k_init: int = 20
     inlier_factor: float = 0.0
     consensus: int = 300
     consensus_size: int = 4
