@@ -19,6 +19,7 @@ nearest-neighbour distances.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -388,12 +389,14 @@ def sampled_pointwise_map(fmap: NDArray[np.float64], phi_a: NDArray[np.float64],
 
 def zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
             k_final: int, step: int, weights: NDArray[np.float64] | None = None,
-            adjoint: bool = True) -> NDArray[np.float64]:
+            adjoint: bool = True, source_size: Callable[[int], int] | None = None) -> NDArray[np.float64]:
     """ZoomOut: grow a square functional map from its size to ``k_final`` by ``step``.
 
     Each iteration reads the point-to-point map of the current ``C`` between the two samples
     (:func:`pointwise_map`, the adjoint form) and fits a ``step``-larger ``C`` to it by least
-    squares.
+    squares. With ``source_size`` the map is rectangular (slanted, for a partial source:
+    :func:`hiercorr.partial_fmap.slanted_zoomout`): the target basis grows to ``k_final`` and
+    the source basis to ``source_size(kb)`` at each size ``kb``.
 
     Parameters
     ----------
@@ -409,23 +412,29 @@ def zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArra
         Area weights of the source samples.
     adjoint : bool
         As for :func:`pointwise_map`.
+    source_size : callable, optional
+        The source basis size for a target basis size; None: square maps.
 
     Returns
     -------
-    (k_final, k_final) float64
+    (k_final, k_final) float64, or (source_size(k_final), k_final) with ``source_size``
     """
     c = np.asarray(fmap, dtype=np.float64)
-    if c.shape[0] != c.shape[1]:
-        raise FunctionalMapError(f"zoomout starts from a square functional map, got {c.shape}")
-    if k_final > min(phi_a.shape[1], phi_b.shape[1]):
-        raise FunctionalMapError(
-            f"k_final={k_final} exceeds the bases ({phi_a.shape[1]}, {phi_b.shape[1]} columns)"
-        )
-    k = c.shape[0]
+    if source_size is None:
+        if c.shape[0] != c.shape[1]:
+            raise FunctionalMapError(f"zoomout starts from a square functional map, got {c.shape}")
+        if k_final > min(phi_a.shape[1], phi_b.shape[1]):
+            raise FunctionalMapError(
+                f"k_final={k_final} exceeds the bases ({phi_a.shape[1]}, {phi_b.shape[1]} columns)"
+            )
+    elif k_final > phi_b.shape[1]:
+        raise FunctionalMapError(f"k_final={k_final} exceeds the target basis ({phi_b.shape[1]} columns)")
+    k = c.shape[1]
     while k < k_final:
         k = min(k + max(int(step), 1), k_final)
+        ka = k if source_size is None else source_size(k)
         t = pointwise_map(c, phi_a, phi_b, adjoint)
-        c = functional_map_from_pointwise(phi_a[:, :k], phi_b[t, :k], weights)
+        c = functional_map_from_pointwise(phi_a[:, :ka], phi_b[t, :k], weights)
     return c
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import FunctionalMapError
-from .fmap import fit_functional_map, functional_map_from_pointwise, landmark_coefficients, nearest_rows, pointwise_map
+from .fmap import fit_functional_map, landmark_coefficients, nearest_rows, zoomout
 
 __all__ = ["slanted_size", "slanted_landmark_map", "slanted_zoomout", "landmark_distance_map"]
 
@@ -116,15 +116,10 @@ def slanted_zoomout(fmap: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b
     -------
     (ka_final, kb_final) float64
     """
-    c = np.asarray(fmap, dtype=np.float64)
     if kb_final > phi_b.shape[1]:
         raise FunctionalMapError(f"kb_final={kb_final} exceeds the target basis ({phi_b.shape[1]} columns)")
-    kb = c.shape[1]
-    while kb < kb_final:
-        kb = min(kb + max(int(step), 1), kb_final)
-        ka = slanted_size(kb, ratio, phi_a.shape[1])
-        t = pointwise_map(c, phi_a, phi_b, adjoint=True)
-        c = functional_map_from_pointwise(phi_a[:, :ka], phi_b[t, :kb])
+    ka_max = phi_a.shape[1]
+    c = zoomout(fmap, phi_a, phi_b, kb_final, step, source_size=lambda kb: slanted_size(kb, ratio, ka_max))
     log.debug("slanted ZoomOut: %d x %d (area ratio %.3f)", c.shape[0], c.shape[1], ratio)
     return c
 
