@@ -5,44 +5,20 @@ bound, the brute force and a real TOSCA leaf."""
 from __future__ import annotations
 
 import itertools
-from pathlib import Path
 
 import numpy as np
 import pytest
+from iqp_cases import LEAF
+from iqp_cases import near_isometric as _near_isometric
+from iqp_cases import tosca_leaf as _leaf
 from scipy.optimize import linear_sum_assignment
 
 from hiercorr import qap_compiled
 from hiercorr.conformance import brute_force_optimum, random_iqp
-from hiercorr.iqp import IQPProblem
 from hiercorr.plugins.solver_pulp import PulpSolver
 from hiercorr.qap import _blocked, branch_and_bound, drop_isolated_pairs, linear_assignment, local_search, pair_space
 
 pytestmark = pytest.mark.skipif(not qap_compiled.available(), reason="numba is not installed")
-
-LEAF = Path(__file__).parent / "data" / "tosca_leaf_horse7.npz"
-
-
-def _near_isometric(n: int, m: int, seed: int, candidates: int) -> IQPProblem:
-    rng = np.random.default_rng(seed)
-    pts = rng.random((m, 3))
-    truth = rng.permutation(m)[:n]
-    row_pts = pts[truth] + 0.03 * rng.normal(size=(n, 3))
-    da = np.linalg.norm(row_pts[:, None] - row_pts[None], axis=-1)
-    db = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
-    linear = np.linalg.norm(pts[truth][:, None] + 0.2 * rng.normal(size=(n, 1, 3)) - pts[None], axis=-1)
-    allowed = np.zeros((n, m), dtype=bool)
-    np.put_along_axis(allowed, np.argsort(linear, axis=1)[:, :candidates], True, axis=1)
-    allowed[np.arange(n), linear_assignment(linear, np.ones((n, m), bool))] = True
-    oa, ob = rng.normal(size=(2, n, n)), rng.normal(size=(2, m, m))
-    return IQPProblem(linear=linear, dist_a=da, dist_b=db, alpha=1.0 / (n - 1), allowed=allowed,
-                      orient_a=oa - oa.transpose(0, 2, 1), orient_b=ob - ob.transpose(0, 2, 1), orient_weight=0.2)
-
-
-def _leaf() -> IQPProblem:
-    d = np.load(LEAF)
-    return IQPProblem(linear=d["linear"], dist_a=d["dist_a"], dist_b=d["dist_b"], alpha=float(d["alpha"]),
-                      allowed=d["allowed"], orient_a=d["orient_a"], orient_b=d["orient_b"],
-                      orient_weight=float(d["orient_weight"]))
 
 
 @pytest.mark.parametrize("seed", range(40))
