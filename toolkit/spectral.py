@@ -340,10 +340,23 @@ def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k
     if spectrum.eigenvectors.shape[0] != n:
         raise SpectralError(f"the spectrum has {spectrum.eigenvectors.shape[0]} vertices, the mesh {n}")
     phi0, mass, top = spectrum.eigenvectors, spectrum.mass, float(spectrum.eigenvalues[-1])
-    L = cotangent_laplacian(v, f)
+    if n > DENSE_MAX_VERTICES and top > 0.0:
+        sliced = _sliced(cotangent_laplacian(v, f), spectrum, k)
+        if sliced is not None:
+            return sliced
+    full = eigenpairs(v, f, k)  # small meshes (the dense path), or every window failed
+    new_lam, new_phi, _ = _outside_span(full.eigenvalues, full.eigenvectors, phi0, mass, top)
+    return _appended(spectrum, new_lam[:k - k0], _fix_signs(new_phi[:, :k - k0]))
+
+
+def _sliced(L: sp.csr_matrix, spectrum: Spectrum, k: int) -> Spectrum | None:
+    """The window solves of :func:`extend_spectrum` (up to three, widening); None when none of
+    them gives an overlapping window with enough eigenpairs inside."""
+    phi0, mass, top = spectrum.eigenvectors, spectrum.mass, float(spectrum.eigenvalues[-1])
+    n, k0 = phi0.shape[0], spectrum.k
     extra = k - k0
     with threadpool_limits(limits=1):
-        for attempt in range(3 if n > DENSE_MAX_VERTICES and top > 0.0 else 0):
+        for attempt in range(3):
             want = min(int((1.3 + 0.5 * attempt) * extra) + 10, n - 2)
             sigma = top * (1.0 + k / k0) / 2.0 * (1.0 + 0.01 * attempt)  # moved a little on a retry
             try:
@@ -357,13 +370,10 @@ def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k
             inner = new_lam < sigma + 0.8 * float(np.max(np.abs(lam - sigma)))
             new_lam, new_phi = new_lam[inner], new_phi[:, inner]
             if overlap and new_lam.size >= extra:
-                new_phi = _fix_signs(new_phi[:, :extra])
-                return _appended(spectrum, new_lam[:extra], new_phi)
+                return _appended(spectrum, new_lam[:extra], _fix_signs(new_phi[:, :extra]))
             log.debug("extend_spectrum: window %d at sigma %.4g: overlap %s, %d new of %d; widening",
                       want, sigma, overlap, new_lam.size, extra)
-    full = eigenpairs(v, f, k)  # small meshes (the dense path), or every window failed
-    new_lam, new_phi, _ = _outside_span(full.eigenvalues, full.eigenvectors, phi0, mass, top)
-    return _appended(spectrum, new_lam[:extra], _fix_signs(new_phi[:, :extra]))
+    return None
 
 
 def _eigsh_near(L: sp.csr_matrix, mass: NDArray[np.float64], sigma: float,
