@@ -3,10 +3,12 @@
 The torus of ``bench_refine.py`` never needs an orientation restart; real pairs do. For each
 named pair of a manifest, the shapes are prepared (or read from ``--cache``) and matched once;
 then the refiners below refine the same matches, each twice in alternation, and the smaller
-time is kept. One BLAS thread (the refiner sets it). Ratios are to the fourth and second
+time is kept. One BLAS thread (the refiner sets it). Ratios are to the fifth, fourth and second
 sessions' refiners timed in the same process:
 
-- ``default``: today's refiner (polish steps at k = 120, 160 on the 160-eigenpair basis);
+- ``default``: today's refiner (a second start from snapped seed targets; polish steps at
+  k = 120, 160 on the 160-eigenpair basis);
+- ``fifth``: the fifth session's (no seed snapping: one start);
 - ``fourth``: the fourth session's (k_init = 15, polish steps at k = 90, 100);
 - ``third``: the third session's (no mirror restarts, every restart grown to ``k_final``, no
   polish steps);
@@ -28,9 +30,10 @@ from hiercorr.plugins.refiners import FunctionalMapRefiner
 
 REFINERS = {
     "default": FunctionalMapRefiner(),
-    "fourth": FunctionalMapRefiner(k_init=15, polish_k=(90, 100)),
-    "third": FunctionalMapRefiner(k_init=15, mirror_restarts=False, restart_judge_k=0, polish_k=()),
-    "second": FunctionalMapRefiner(k_init=15, orientation_rounds=0, n_cells=4),
+    "fifth": FunctionalMapRefiner(snap_radius=0.0),
+    "fourth": FunctionalMapRefiner(k_init=15, polish_k=(90, 100), snap_radius=0.0),
+    "third": FunctionalMapRefiner(k_init=15, mirror_restarts=False, restart_judge_k=0, polish_k=(), snap_radius=0.0),
+    "second": FunctionalMapRefiner(k_init=15, orientation_rounds=0, n_cells=4, snap_radius=0.0),
 }
 
 
@@ -43,8 +46,8 @@ def main() -> None:
     pipe = Pipeline({"refine": "none"}, cache_dir=args.cache)
     pairs = {p.source.name: p for p in load_manifest(args.manifest).pairs}
     print("| pair | working vertices | " + " | ".join(f"{k} s" for k in REFINERS)
-          + " | default / fourth | default / second |")
-    print("|---" * (len(REFINERS) + 4) + "|")
+          + " | default / fifth | default / fourth | default / second |")
+    print("|---" * (len(REFINERS) + 5) + "|")
     for name in args.pairs:
         pair = pairs[name]
         a, b = pipe.prepare(str(pair.source.mesh)), pipe.prepare(str(pair.target.mesh))
@@ -57,7 +60,8 @@ def main() -> None:
                 ref.refine(a, b, found)
                 best[label] = min(best.get(label, float("inf")), time.perf_counter() - t0)
         cells = " | ".join(f"{best[k]:.2f}" for k in REFINERS)
-        print(f"| {name} | {a.mesh.n_vertices} | {cells} | {best['default'] / best['fourth']:.2f} | "
+        print(f"| {name} | {a.mesh.n_vertices} | {cells} | {best['default'] / best['fifth']:.2f} | "
+              f"{best['default'] / best['fourth']:.2f} | "
               f"{best['default'] / best['second']:.2f} |", flush=True)
 
 

@@ -41,6 +41,8 @@ from hiercorr.fmap import (
 from hiercorr.hookspecs import hookimpl
 from hiercorr.orientation import map_orientation, outward_sign, sample_triangles
 from hiercorr.params import check_bool, check_float, check_int, check_int_tuple
+from hiercorr.seeds import snap_targets
+from hiercorr.signatures import wave_kernel_signature, wks_energies
 
 if TYPE_CHECKING:
     from hiercorr.prepared import PreparedShape
@@ -201,6 +203,16 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         ``Phi_b C^T``); False reads the direct form (rows of ``Phi_a C`` against ``Phi_b``), the
         second session's refiner, measured worse on whole shapes (4x on good seeds) and on
         partial ones too (docs/paper-reading.md, "Issue 12, third session").
+    snap_radius : float
+        Seed snapping: a second start whose seed targets are moved to the vertex within this
+        3-D radius (unit-area working meshes) whose WKS is nearest the source keypoint's
+        (:func:`hiercorr.seeds.snap_targets`; the descriptors' eigenpairs, Aubry et al.'s 100
+        energies and width 6). Both starts (the matcher's targets and the snapped ones) run the
+        consensus, the first ZoomOut and the orientation rounds; the one with the smaller defect
+        is extracted, polished and pinned. Under noise, holes and resampling the matcher's
+        target keypoints sit 0.05-0.08 from the true images, and a fit to them can put whole
+        regions on the wrong side. 0 turns it off (the fifth session's refiner). 0.03 and the
+        two-start rule: docs/paper-reading.md, "Issue 12, sixth session".
     """
 
     name: ClassVar[str] = "fmap"
@@ -216,6 +228,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
     restart_judge_k: int = 40
     polish_k: tuple[int, ...] = (120, 160)
     adjoint: bool = True
+    snap_radius: float = 0.03
 
     def __post_init__(self) -> None:
         owner = self._check_spectral()
@@ -232,6 +245,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         object.__setattr__(self, "polish_k", check_int_tuple(owner, "polish_k", self.polish_k, low=2,
                                                                 allow_empty=True))
         check_bool(owner, "adjoint", self.adjoint)
+        check_float(owner, "snap_radius", self.snap_radius, low=0.0)
 
     def refine(self, source: "PreparedShape", target: "PreparedShape",
                matches: "KeypointMatches") -> NDArray[np.int64]:
@@ -252,7 +266,6 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         k0, kf = min(self.k_init, kmax), min(self.k_final, kmax)
         phi_a, phi_b = sa.eigenvectors, sb.eigenvectors
         with threadpool_limits(1):  # one BLAS thread: the same answer and time on any machine load
-            fit, keep = self._initial_map(pa, pb, sa.eigenvalues, sb.eigenvalues, phi_a, phi_b, k0)
             samp_a = grid_sample(source.mesh.vertices, self.sample)
             samp_b = grid_sample(target.mesh.vertices, self.sample)
 
@@ -268,10 +281,28 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
                 judge_k = self.restart_judge_k if 0 < self.restart_judge_k < kf else kf
                 return grow(functional_map_from_pointwise(phi_a[src, :k], phi_b[images[trusted], :k]), judge_k)
 
-            c, images = grow(fit(keep))
-            restarted = False
-            if self.orientation_rounds > 0:
-                c, restarted = self._orientation_rounds(source, target, samp_a, samp_b, c, images, restart, grow)
+            starts = [pb]
+            snapped = self._snapped(source, target, pa, pb)
+            if not np.array_equal(snapped, pb):
+                starts.append(snapped)
+            judge = self._judge(source, target, samp_a, samp_b) if len(starts) > 1 or self.orientation_rounds else None
+            best: tuple[float, NDArray[np.float64], bool, NDArray[np.int64], NDArray[np.bool_]] | None = None
+            for targets in starts:  # the matcher's targets, then the snapped ones: the smaller defect wins
+                fit, keep = self._initial_map(pa, targets, sa.eigenvalues, sb.eigenvalues, phi_a, phi_b, k0)
+                c, images = grow(fit(keep))
+                restarted, defect = False, 0.0
+                if judge is not None:
+                    judged = judge(images)
+                    defect = judged[0]
+                    if self.orientation_rounds > 0:
+                        c, restarted, defect = self._orientation_rounds(judge, judged, samp_a, c, images, restart, grow)
+                if len(starts) > 1:
+                    log.debug("fmap refiner: start from the %s targets: defect %.3f",
+                              "snapped" if targets is snapped else "matcher's", defect)
+                if best is None or defect < best[0]:
+                    best = (defect, c, restarted, targets, keep)
+            assert best is not None  # starts is never empty
+            _, c, restarted, pb, keep = best
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
             out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
             if self.polish_k:
@@ -287,35 +318,43 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
             out[pa[keep]] = pb[keep]
         return out
 
-    def _orientation_rounds(self, source: "PreparedShape", target: "PreparedShape", samples: NDArray[np.int64],
-                            samples_b: NDArray[np.int64], c: NDArray[np.float64], images: NDArray[np.int64],
-                            restart: Callable[[NDArray[np.int64], NDArray[np.bool_], int],
-                                              tuple[NDArray[np.float64], NDArray[np.int64]]],
-                            finish: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.int64]]]
-                            ) -> tuple[NDArray[np.float64], bool]:
-        """Restart ZoomOut from the part of the map that keeps the orientation (and, with
-        ``mirror_restarts``, from the part that reverses it), and keep a restart when it lowers
-        the map's defect (source samples on the minority orientation + uncovered target
-        samples), judged on the samples (``images``: each source sample's target sample). The
-        restarts are compared at ``restart_judge_k`` (``restart``); the best is grown to the
-        final size (``finish``) and judged again against the current map. Return the functional
-        map and whether a restart replaced it."""
+    def _judge(self, source: "PreparedShape", target: "PreparedShape", samples: NDArray[np.int64],
+               samples_b: NDArray[np.int64]) -> Callable[[NDArray[np.int64]], tuple[float, float, NDArray[np.float64]]]:
+        """The defect of a map of the source samples (each one's target vertex): ``m -> (defect,
+        share of samples on the minority orientation, orientation scores)``. The defect is that
+        share plus the share of target samples no image comes near
+        (:func:`hiercorr.fmap.uncovered_share`); with ``mirror_restarts`` the minority orientation
+        is ``min(reversed, 1 - reversed)``, else the reversed share."""
         xa, xb = source.mesh.vertices, target.mesh.vertices
         na = source.mesh.vertex_normals * outward_sign(xa, source.mesh.faces)
         nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
-
         source_side = sample_triangles(xa, na, samples)  # the same samples for every map judged
         spacing = sample_spacing(xb, samples_b)
 
         def judge(m: NDArray[np.int64]) -> tuple[float, float, NDArray[np.float64]]:
-            """(defect, share of samples on the minority orientation, orientation scores)."""
             score = map_orientation(xa, na, xb, nb, samples, m, source_side=source_side)
             wrong = float(np.mean(score < 0))
             if self.mirror_restarts:
                 wrong = min(wrong, 1.0 - wrong)
             return wrong + uncovered_share(xb, samples_b, m, spacing), wrong, score
 
-        defect, reversed_now, score = judge(images)
+        return judge
+
+    def _orientation_rounds(self, judge: Callable[[NDArray[np.int64]], tuple[float, float, NDArray[np.float64]]],
+                            judged: tuple[float, float, NDArray[np.float64]], samples: NDArray[np.int64],
+                            c: NDArray[np.float64], images: NDArray[np.int64],
+                            restart: Callable[[NDArray[np.int64], NDArray[np.bool_], int],
+                                              tuple[NDArray[np.float64], NDArray[np.int64]]],
+                            finish: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.int64]]]
+                            ) -> tuple[NDArray[np.float64], bool, float]:
+        """Restart ZoomOut from the part of the map that keeps the orientation (and, with
+        ``mirror_restarts``, from the part that reverses it), and keep a restart when it lowers
+        the map's defect (``judge``; ``judged`` is the current map's), judged on the samples
+        (``images``: each source sample's target sample). The restarts are compared at
+        ``restart_judge_k`` (``restart``); the best is grown to the final size (``finish``) and
+        judged again against the current map. Return the functional map, whether a restart
+        replaced it, and its defect."""
+        defect, reversed_now, score = judged
         restarted = False
         for _ in range(self.orientation_rounds):
             if reversed_now <= self.reversed_share:
@@ -344,7 +383,21 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
                 break
             defect, reversed_now, score, c, images = best
             restarted = True
-        return c, restarted
+        return c, restarted, defect
+
+    def _snapped(self, source: "PreparedShape", target: "PreparedShape", pa: NDArray[np.int64],
+                 pb: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The seeds' target vertices moved by :func:`hiercorr.seeds.snap_targets` (WKS at the
+        descriptors' eigenpairs, Aubry et al.'s 100 energies and width 6)."""
+        if self.snap_radius == 0:
+            return pb
+        def wks(shape: "PreparedShape") -> Callable[[NDArray[np.int64]], NDArray[np.float64]]:
+            spec = shape.descriptor_spectrum
+            lam, phi = spec.eigenvalues[1:], spec.eigenvectors[:, 1:]
+            energies, sigma = wks_energies(lam, 100, 6.0)
+            return lambda rows: wave_kernel_signature(lam, phi[rows], energies, sigma)
+
+        return snap_targets(wks(source)(pa), wks(target), target.mesh.vertices, pb, self.snap_radius)
 
     def _initial_map(self, pa: NDArray[np.int64], pb: NDArray[np.int64], lam_a: NDArray[np.float64],
                      lam_b: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],

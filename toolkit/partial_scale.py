@@ -29,6 +29,7 @@ from .errors import PartialMatchingError
 from .mesh import Mesh
 from .prepared import PreparedShape
 from .results import Descriptors
+from .signatures import heat_kernel_signature, wave_kernel_signature
 from .tree import DecompositionTree
 
 __all__ = ["AREA_RATIO_SOURCES", "has_boundary", "area_ratio", "rescaled_descriptors", "in_target_units"]
@@ -110,8 +111,6 @@ def rescaled_descriptors(desc: Descriptors, reference: Descriptors, eigenvalues:
     Descriptors
         ``(p, d)`` values at the reference's scales (``scales`` stay the reference's).
     """
-    from hiercorr.plugins.spectral_descriptors import heat_kernel_signature, wave_kernel_signature
-
     if desc.name != reference.name or desc.name not in ("hks", "wks"):
         log.info("partial: descriptor %r is not rescaled (only hks and wks are)", desc.name)
         return desc
