@@ -110,7 +110,7 @@ class PartialFunctionalMapRefiner(SpectralRefinerParameters):
         pa, pb = landmark_vertices(source, target, matches)
         if pa.size == 0:
             raise RefinementError("the partial_fmap refiner needs at least one matched pair as a seed, got none")
-        sa, sb = source.spectrum, target.spectrum
+        sa, sb = source.refine_spectrum, target.refine_spectrum  # the larger basis, computed on first use
         if min(sa.k, sb.k) < 2:
             raise RefinementError(f"the partial_fmap refiner needs spectra of >= 2 eigenpairs, got {sa.k} and {sb.k}")
         f = self.ratio(source, target)
@@ -189,7 +189,7 @@ class LandmarkDistanceRefiner:
 
         def fields(shape: "PreparedShape", sources: NDArray[np.int64]) -> NDArray[np.float64]:
             if spectral:
-                return np.asarray(solver.distances(shape.mesh, sources, shape.spectrum), dtype=np.float64)
+                return np.asarray(solver.distances(shape.mesh, sources, shape.refine_spectrum), dtype=np.float64)
             return np.asarray(solver.distances(shape.mesh, sources), dtype=np.float64)
 
         f = _area_ratio(source, target, self.area_ratio)

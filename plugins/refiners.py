@@ -245,7 +245,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         pa, pb = landmark_vertices(source, target, matches)
         if pa.size == 0:
             raise RefinementError("the fmap refiner needs at least one matched pair as a seed, got none")
-        sa, sb = source.spectrum, target.spectrum
+        sa, sb = source.refine_spectrum, target.refine_spectrum  # the larger basis, computed on first use
         kmax = min(sa.k, sb.k)
         if kmax < 2:
             raise RefinementError(f"the fmap refiner needs spectra of >= 2 eigenpairs, got {sa.k} and {sb.k}")

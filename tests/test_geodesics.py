@@ -220,5 +220,5 @@ def test_pipeline_hands_the_prepared_spectrum_to_spectral_solvers(monkeypatch):
     monkeypatch.setattr(SpectralDistances, "distances", spy)
     shape = Pipeline({"geodesics": "spectral", "keypoints": {"n_points": 30}}).prepare(demo_pair(resolution=2000).target)
     assert len(seen) == 1 and np.array_equal(seen[0].eigenvectors, shape.descriptor_spectrum.eigenvectors)
-    assert seen[0].k == shape.n_descriptor_eigenpairs == 100 < shape.spectrum.k  # not the refiner's basis
+    assert seen[0].k == shape.n_descriptor_eigenpairs == 100 == shape.spectrum.k < shape.refine_spectrum.k  # not the refiners' basis
     assert shape.geodesics.shape[0] == len(shape.keypoints)

@@ -43,7 +43,8 @@ def test_prepare_fills_every_stage(prepared, demo):
     assert prepared.region_descriptors.values.shape[0] == k and prepared.region_descriptors.name == "hks"
     assert prepared.point_descriptors.values.shape[0] == k and prepared.point_descriptors.name == "wks"
     assert prepared.tree.root.keypoints.size <= k
-    assert prepared.spectrum.k == 50 and prepared.descriptor_spectrum.k == prepared.n_descriptor_eigenpairs == 40
+    assert prepared.spectrum.k == prepared.descriptor_spectrum.k == prepared.n_descriptor_eigenpairs == 40
+    assert prepared.refine_eigenpairs == 50  # the refiners' basis: computed when a refiner asks
     assert set(prepared.timings) >= {"spectrum", "keypoints", "geodesics", "descriptors", "tree"}
     # keypoints map back onto original vertices near them
     orig = demo.target.vertices[prepared.keypoint_vertices_original]
@@ -64,7 +65,7 @@ def test_save_load_round_trip(prepared, pipe, tmp_path):
     assert np.allclose(again.geodesics, prepared.geodesics)
     assert np.allclose(again.point_descriptors.values, prepared.point_descriptors.values)
     assert again.tree.summary() == prepared.tree.summary()
-    assert again.spectrum.k == 50 and again.descriptor_spectrum.k == 40
+    assert again.spectrum.k == again.descriptor_spectrum.k == 40 and again.refine_eigenpairs == 50
     assert pipe.prepare(path).config_digest == prepared.config_digest
 
 
@@ -73,8 +74,10 @@ def test_refine_eigenpairs_extend_the_basis_without_changing_descriptors(prepare
     the keypoints and the tree are those of a preparation without them, to the last bit."""
     alone = Pipeline({**FAST, "spectrum": {"n_eigenpairs": 40, "refine_eigenpairs": 0}}).prepare(demo.target)
     assert alone.spectrum.k == alone.descriptor_spectrum.k == 40
+    assert alone.refine_spectrum is alone.spectrum  # 0: no extension
     assert np.array_equal(alone.spectrum.eigenvectors, prepared.descriptor_spectrum.eigenvectors)
-    assert np.array_equal(prepared.descriptor_spectrum.eigenvectors, prepared.spectrum.eigenvectors[:, :40])
+    assert prepared.refine_spectrum.k == 50
+    assert np.array_equal(prepared.descriptor_spectrum.eigenvectors, prepared.refine_spectrum.eigenvectors[:, :40])
     assert np.array_equal(alone.region_descriptors.values, prepared.region_descriptors.values)
     assert np.array_equal(alone.point_descriptors.values, prepared.point_descriptors.values)
     assert alone.tree.summary() == prepared.tree.summary()

@@ -27,6 +27,7 @@ from .config import PLUGIN_STAGES, config_digest, load_config, resolve_config, s
 from .errors import ConfigError, InvalidInputError, InvalidMeshError, PreparedShapeError, TooFewKeypointsError
 from .mesh import Mesh
 from .prepared import PreparedShape
+from .refine_basis import basis_path
 from .registry import Registry, make_registry
 from .results import Correspondences, MatchResult
 
@@ -192,7 +193,8 @@ class Pipeline:
         from .density import density_cutoff, density_filter, keypoint_density
         from .preprocess import clean_mesh, largest_component, simplify_mesh
         from .repair import make_manifold
-        from .spectral import eigenpairs, extend_spectrum
+        from .refine_basis import RefineBasis
+        from .spectral import cotangent_laplacian, eigenpairs
 
         cfg = self.config
         timings: dict[str, float] = {}
@@ -231,10 +233,9 @@ class Pipeline:
                     comp = largest_component(work)
                     work, to_original = comp.mesh, to_original[comp.to_input]
         work = _unit_area(work)  # again: decimation and repair change the area a little
-        with _timed(timings, "spectrum"):
-            spectrum = eigenpairs(work.vertices, work.faces, cfg["spectrum"]["n_eigenpairs"])
-        with _timed(timings, "refine_basis"):  # the refiner's larger basis: a second, sliced solve
-            basis = extend_spectrum(work.vertices, work.faces, spectrum, cfg["spectrum"]["refine_eigenpairs"])
+        with _timed(timings, "spectrum"):  # the Laplacian is built once, kept for the refiners' basis
+            laplacian = cotangent_laplacian(work.vertices, work.faces)
+            spectrum = eigenpairs(work.vertices, work.faces, cfg["spectrum"]["n_eigenpairs"], laplacian=laplacian)
         with _timed(timings, "keypoints"):
             keypoints = self._plugins["keypoints"].detect(work)
         n_detected = len(keypoints)
@@ -287,11 +288,12 @@ class Pipeline:
                 "at the root, so the whole shape is matched as one leaf (one flat IQP)"
             )
         return PreparedShape(
-            original=original, mesh=work, to_original=to_original, scale=scale, spectrum=basis,
+            original=original, mesh=work, to_original=to_original, scale=scale, spectrum=spectrum,
             keypoints=keypoints, geodesics=geodesics, region_descriptors=region, point_descriptors=point,
             tree=tree, n_detected=n_detected, config_digest=self.prepare_digest, version=__version__,
             warnings=tuple(warnings), timings=timings, directions=directions, normals=normals,
-            n_descriptor_eigenpairs=spectrum.k,
+            n_descriptor_eigenpairs=spectrum.k, refine_eigenpairs=cfg["spectrum"]["refine_eigenpairs"],
+            basis=RefineBasis(laplacian=laplacian),  # the refiners' basis: computed when a refiner asks
         )
 
     # -- cache ---------------------------------------------------------------------------------
@@ -312,12 +314,14 @@ class Pipeline:
         if shape.original.content_hash != mesh.content_hash:
             log.warning("rebuilding cache entry %s: it holds another mesh", path)
             return None
+        shape.basis.keep_at(basis_path(path))  # type: ignore[union-attr]  # set in __post_init__
         return shape
 
     def _cache_store(self, mesh: Mesh, shape: PreparedShape) -> None:
         path = self._cache_path(mesh)
         if path is not None:
             shape.save(path)
+            shape.basis.keep_at(basis_path(path))  # type: ignore[union-attr]  # set in __post_init__
 
     # -- matching ------------------------------------------------------------------------------
     def match(self, source: MeshLike, target: MeshLike) -> MatchResult:
@@ -358,9 +362,14 @@ class Pipeline:
         for w in warnings:  # the matcher logged its own as they happened
             log.warning("%s", w)
         warnings += list(found.warnings)
+        slots = {id(s.basis): s.basis for s in (a, b)}.values()  # one slot when a shape meets itself
+        before = sum(slot.seconds for slot in slots)  # type: ignore[union-attr]  # set in __post_init__
         with _timed(timings, "refine"):  # seeded by the pairs kept (after the partial filter)
             dense = self._refine(a, b, found if pairs is found.pairs else dataclasses.replace(found, pairs=pairs),
                                  part=ratio < 1.0)
+        # the refiners' basis, computed (or read) when the refiner first asked: its own stage
+        timings["refine_basis"] = sum(slot.seconds for slot in slots) - before  # type: ignore[union-attr]
+        timings["refine"] -= timings["refine_basis"]
         seed = None
         if dense is not None:  # the sparse pairs re-read from the dense map
             seed, corr = corr, Correspondences(src, dense[src], pairs.level, pairs.cost)

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from ._arrays import readonly, set_frozen
 from .errors import PreparedShapeError
 from .mesh import Mesh
+from .refine_basis import RefineBasis
 from .results import Descriptors, Keypoints, Spectrum
 from .tree import DecompositionTree
 
@@ -25,8 +26,13 @@ __all__ = ["PreparedShape", "FORMAT_VERSION"]
 
 log = logging.getLogger(__name__)
 
-FORMAT_VERSION = 2
-"""Version of the saved file layout; bumped when it changes (2: orientation frames)."""
+FORMAT_VERSION = 3
+"""Version of the saved file layout; bumped when it changes (2: orientation frames; 3: the
+spectrum holds the prepared eigenpairs only, the refiners' basis lives beside it,
+:mod:`hiercorr.refine_basis`). Files of format 2 are still read (see :meth:`PreparedShape.load`)."""
+
+READ_FORMATS = (2, 3)
+"""The file formats :meth:`PreparedShape.load` reads."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,8 +51,9 @@ class PreparedShape:
         sqrt(area) of the working mesh before scaling: multiply normalised distances by it to
         get the user's units.
     spectrum : Spectrum
-        Laplace-Beltrami eigenpairs of the working mesh: every prepared one (``[spectrum]
-        n_eigenpairs`` or ``refine_eigenpairs``, whichever is larger), the refiners' basis.
+        Laplace-Beltrami eigenpairs of the working mesh, as prepared (``[spectrum]
+        n_eigenpairs``): the descriptors' and spectral distances'. The refiners' larger basis is
+        :attr:`refine_spectrum`.
     keypoints : Keypoints
         Keypoints on the working mesh that survived the density filter.
     geodesics : (k, k) float64
@@ -76,6 +83,11 @@ class PreparedShape:
     n_descriptor_eigenpairs : int
         How many of ``spectrum``'s eigenpairs the descriptors and spectral distances were
         computed from (:attr:`descriptor_spectrum`); 0 means all of them.
+    refine_eigenpairs : int
+        Eigenpairs of the refiners' basis (:attr:`refine_spectrum`; ``[spectrum]
+        refine_eigenpairs``); at most ``spectrum.k`` (0 included) means no extension.
+    basis : RefineBasis or None
+        The slot that computes and keeps the refiners' basis (None: a new, empty one).
     """
 
     original: Mesh
@@ -96,8 +108,13 @@ class PreparedShape:
     directions: NDArray[np.float64] | None = None
     normals: NDArray[np.float64] | None = None
     n_descriptor_eigenpairs: int = 0
+    refine_eigenpairs: int = 0
+    basis: RefineBasis | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
+        if self.basis is None:
+            set_frozen(self, "basis", RefineBasis())
+        set_frozen(self, "refine_eigenpairs", int(self.refine_eigenpairs))
         set_frozen(self, "to_original", readonly(self.to_original, np.int64))
         set_frozen(self, "geodesics", readonly(self.geodesics, np.float64))
         set_frozen(self, "warnings", tuple(self.warnings))
@@ -123,6 +140,20 @@ class PreparedShape:
         """The eigenpairs the descriptors and spectral distances were computed from: the first
         ``n_descriptor_eigenpairs`` of :attr:`spectrum` (all of them when that is 0)."""
         return self.spectrum.truncated(self.n_descriptor_eigenpairs or self.spectrum.k)
+
+    @property
+    def refine_spectrum(self) -> Spectrum:
+        """The refiners' basis: :attr:`spectrum` extended to ``refine_eigenpairs`` eigenpairs
+        (:func:`hiercorr.spectral.extend_spectrum`; the first ``spectrum.k`` are the prepared
+        ones), computed on first use and kept (:class:`hiercorr.refine_basis.RefineBasis`);
+        :attr:`spectrum` itself when no extension is asked for.
+
+        Raises
+        ------
+        SpectralError
+            If the extra eigenpairs cannot be computed.
+        """
+        return self.basis.get(self)  # type: ignore[union-attr]  # set in __post_init__
 
     @property
     def has_orientation(self) -> bool:
@@ -160,6 +191,7 @@ class PreparedShape:
             "scale": self.scale, "n_detected": self.n_detected, "warnings": list(self.warnings),
             "timings": dict(self.timings), "tree": self.tree.to_dict(),
             "n_descriptor_eigenpairs": self.n_descriptor_eigenpairs,
+            "refine_eigenpairs": self.refine_eigenpairs,
             "region_descriptor": self.region_descriptors.name,
             "point_descriptor": self.point_descriptors.name,
         }
@@ -198,6 +230,12 @@ class PreparedShape:
         ------
         PreparedShapeError
             If the file is missing, corrupt, of another format, version or config.
+
+        Notes
+        -----
+        A file of format 2 held the refiners' basis in its spectrum (its first
+        ``n_descriptor_eigenpairs`` the prepared ones): it is split into :attr:`spectrum` and a
+        basis already in memory, the same numbers as format 3 gives.
         """
         p = Path(path)
         try:
@@ -208,9 +246,9 @@ class PreparedShape:
             raise PreparedShapeError(f"no prepared shape at {p}") from None
         except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
             raise PreparedShapeError(f"{p} is not a readable prepared shape: {exc}") from None
-        if meta.get("format") != FORMAT_VERSION:
+        if meta.get("format") not in READ_FORMATS:
             raise PreparedShapeError(
-                f"{p} has file format {meta.get('format')!r}; this hiercorr reads format {FORMAT_VERSION}"
+                f"{p} has file format {meta.get('format')!r}; this hiercorr reads formats {list(READ_FORMATS)}"
             )
         if expect_version is not None and meta.get("version") != expect_version:
             raise PreparedShapeError(
@@ -222,11 +260,18 @@ class PreparedShape:
                 f"expected {expect_config_digest}); prepare it again"
             )
         try:
-            return cls(
+            spectrum = Spectrum(data["eigenvalues"], data["eigenvectors"], data["mass"])
+            n_desc = int(meta.get("n_descriptor_eigenpairs", 0))
+            refine_k, full = int(meta.get("refine_eigenpairs", 0)), None
+            if meta["format"] == 2 and 0 < n_desc < spectrum.k:  # the basis came with the spectrum
+                full, spectrum, refine_k = spectrum, spectrum.truncated(n_desc), spectrum.k
+                log.info("%s: prepared-shape format 2; its %d eigenpairs split into the prepared %d and the "
+                         "refiners' basis", p, full.k, n_desc)
+            shape = cls(
                 original=Mesh(data["original_vertices"], data["original_faces"]),
                 mesh=Mesh(data["mesh_vertices"], data["mesh_faces"]),
                 to_original=data["to_original"], scale=float(meta["scale"]),
-                spectrum=Spectrum(data["eigenvalues"], data["eigenvectors"], data["mass"]),
+                spectrum=spectrum,
                 keypoints=Keypoints(data["kp_indices"], data["kp_responses"]),
                 geodesics=data["geodesics"],
                 region_descriptors=Descriptors(data["region_values"], meta["region_descriptor"], data["region_scales"]),
@@ -235,13 +280,16 @@ class PreparedShape:
                 n_detected=int(meta["n_detected"]), config_digest=str(meta["config_digest"]),
                 version=str(meta["version"]), warnings=tuple(meta.get("warnings", ())),
                 timings=meta.get("timings", {}),
-                n_descriptor_eigenpairs=int(meta.get("n_descriptor_eigenpairs", 0)),
+                n_descriptor_eigenpairs=n_desc, refine_eigenpairs=refine_k,
                 directions=data.get("directions"), normals=data.get("normals"),
             )
         except PreparedShapeError:
             raise
         except Exception as exc:  # any malformed content: refuse, never trust
             raise PreparedShapeError(f"{p} is not a valid prepared shape: {type(exc).__name__}: {exc}") from None
+        if full is not None:
+            shape.basis.give(full)  # type: ignore[union-attr]  # set in __post_init__
+        return shape
 
     def __repr__(self) -> str:
         return (f"PreparedShape(vertices={self.mesh.n_vertices}, keypoints={len(self.keypoints)}/"

@@ -187,7 +187,7 @@ def _m_orthonormalise(phi: NDArray[np.float64], mass: NDArray[np.float64]) -> ND
 
 
 def eigenpairs(vertices: ArrayLike, faces: ArrayLike, k: int, *, ncv: int | None = None,
-               tol: float = ARPACK_TOL) -> Spectrum:
+               tol: float = ARPACK_TOL, laplacian: sp.spmatrix | None = None) -> Spectrum:
     """The ``k`` smallest eigenpairs of ``L phi = lambda M phi`` (cotangent ``L``, lumped ``M``).
 
     Parameters
@@ -204,6 +204,9 @@ def eigenpairs(vertices: ArrayLike, faces: ArrayLike, k: int, *, ncv: int | None
     tol : float, default :data:`ARPACK_TOL` (0)
         ARPACK's relative accuracy of the Ritz values (sparse path only); 0 is machine
         precision. A looser value can miss copies of repeated eigenvalues.
+    laplacian : (n, n) scipy.sparse matrix, optional
+        :func:`cotangent_laplacian` of this mesh when the caller has built it already (so that
+        a second solve, :func:`extend_spectrum`, does not build it again); None builds it.
 
     Returns
     -------
@@ -217,7 +220,7 @@ def eigenpairs(vertices: ArrayLike, faces: ArrayLike, k: int, *, ncv: int | None
     ConfigError
         If ``k`` is not an int >= 1.
     InvalidMeshError
-        If the arrays are not a triangle mesh.
+        If the arrays are not a triangle mesh, or ``laplacian`` is not ``(n, n)``.
     SpectralError
         If the mesh has fewer than 3 vertices, a vertex that no face uses (zero mass), or
         ARPACK fails to converge or the shifted matrix cannot be factorised.
@@ -249,7 +252,7 @@ def eigenpairs(vertices: ArrayLike, faces: ArrayLike, k: int, *, ncv: int | None
             f"every vertex needs a positive mass (an incident face of non-zero area), got "
             f"{bad.size} vertices without (first: {bad[:5].tolist()}); remove unreferenced vertices"
         )
-    L = cotangent_laplacian(v, f)
+    L = _given_or_built(laplacian, v, f)
     with threadpool_limits(limits=1):
         if n <= DENSE_MAX_VERTICES:
             lam, phi = scipy.linalg.eigh(L.toarray(), np.diag(mass), subset_by_index=[0, k - 1])
@@ -264,6 +267,17 @@ def eigenpairs(vertices: ArrayLike, faces: ArrayLike, k: int, *, ncv: int | None
     lam = np.clip(lam, 0.0, None)
     log.debug("eigenpairs: n=%d k=%d lambda in [%.3g, %.3g]", n, k, lam[0], lam[-1])
     return Spectrum(eigenvalues=lam, eigenvectors=phi, mass=mass)
+
+
+def _given_or_built(laplacian: sp.spmatrix | None, v: NDArray[np.float64], f: NDArray[np.int64]) -> sp.csr_matrix:
+    """``laplacian`` (checked to be ``(n, n)``, as CSR) or :func:`cotangent_laplacian` of ``(v, f)``."""
+    n = v.shape[0]
+    if laplacian is None:
+        return cotangent_laplacian(v, f)
+    if not sp.issparse(laplacian) or laplacian.shape != (n, n):
+        raise InvalidMeshError(f"the given Laplacian must be a sparse ({n}, {n}) matrix, got "
+                               f"{type(laplacian).__name__} {getattr(laplacian, 'shape', None)}")
+    return sp.csr_matrix(laplacian)
 
 
 def _eigsh_shift_invert(L: sp.csr_matrix, mass: NDArray[np.float64], k: int, *, ncv: int,
@@ -292,7 +306,8 @@ def _eigsh_shift_invert(L: sp.csr_matrix, mass: NDArray[np.float64], k: int, *, 
     return lam, phi
 
 
-def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k: int) -> Spectrum:
+def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k: int, *,
+                    laplacian: sp.spmatrix | None = None) -> Spectrum:
     """The ``k`` smallest eigenpairs, given the first ``spectrum.k`` of them (spectrum slicing).
 
     The eigenpairs above ``lambda_k0`` (``k0 = spectrum.k``) are found by a second shift-invert
@@ -319,6 +334,9 @@ def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k
     k : int
         Eigenpairs wanted (clamped to ``n - 1``); ``k <= spectrum.k`` (0 included) returns
         ``spectrum``.
+    laplacian : (n, n) scipy.sparse matrix, optional
+        :func:`cotangent_laplacian` of this mesh, when the caller has it (as for
+        :func:`eigenpairs`); None builds it when a window solve runs.
 
     Returns
     -------
@@ -330,6 +348,8 @@ def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k
     ------
     SpectralError
         As :func:`eigenpairs`; or if ``spectrum`` does not belong to this mesh.
+    InvalidMeshError
+        If ``laplacian`` is not ``(n, n)``.
     """
     k = check_int("extend_spectrum", "k", k, low=0)
     v, f = _check_arrays(vertices, faces)
@@ -341,10 +361,10 @@ def extend_spectrum(vertices: ArrayLike, faces: ArrayLike, spectrum: Spectrum, k
         raise SpectralError(f"the spectrum has {spectrum.eigenvectors.shape[0]} vertices, the mesh {n}")
     phi0, mass, top = spectrum.eigenvectors, spectrum.mass, float(spectrum.eigenvalues[-1])
     if n > DENSE_MAX_VERTICES and top > 0.0:
-        sliced = _sliced(cotangent_laplacian(v, f), spectrum, k)
+        sliced = _sliced(_given_or_built(laplacian, v, f), spectrum, k)
         if sliced is not None:
             return sliced
-    full = eigenpairs(v, f, k)  # small meshes (the dense path), or every window failed
+    full = eigenpairs(v, f, k, laplacian=laplacian)  # small meshes (the dense path), or every window failed
     new_lam, new_phi, _ = _outside_span(full.eigenvalues, full.eigenvectors, phi0, mass, top)
     return _appended(spectrum, new_lam[:k - k0], _fix_signs(new_phi[:, :k - k0]))
 

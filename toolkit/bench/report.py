@@ -18,7 +18,7 @@ __all__ = ["write_reports", "strength_columns", "table_by_method", "table_by_tra
 COLUMNS = ["method", "manifest", "source", "target", "transformation", "strength", "status", "M",
            "n_evaluated", "coverage", "error", "error_normalised", "symmetric", "seed_error_normalised",
            "dense_error", "dense_error_normalised", "dense_n_evaluated", "prepare_source_s",
-           "prepare_target_s", "matching_s", "solver_s", "refine_s", "message"]
+           "prepare_target_s", "matching_s", "solver_s", "refine_s", "refine_basis_s", "message"]
 
 THRESHOLDS = np.linspace(0.0, 0.25, 51)
 """Normalised geodesic error thresholds of the cumulative curves (fractions of sqrt(area))."""
@@ -32,6 +32,7 @@ def _flat(row: dict[str, Any]) -> dict[str, Any]:
     out["matching_s"] = row.get("matching")
     out["solver_s"] = row.get("solver")
     out["refine_s"] = row.get("refine")
+    out["refine_basis_s"] = row.get("refine_basis")  # the refiners' basis when this pair computed it
     return out
 
 
@@ -45,6 +46,12 @@ def strength_columns(rows: Sequence[dict[str, Any]]) -> list[tuple[str, float]]:
 def _mean(values: Iterable[float | None]) -> float:
     vals = [v for v in values if v is not None and v == v]
     return float(np.mean(vals)) if vals else float("nan")
+
+
+def _total(values: Iterable[float | None]) -> float:
+    """Sum of the known values (0 when none): the refiners' basis is paid once per shape, by
+    whichever pair needs it first, so its cost is a total, not a per-pair mean."""
+    return float(sum(v for v in values if v is not None and v == v))
 
 
 def _cell(rows, bound, key):
@@ -71,7 +78,8 @@ def table_by_method(rows: Sequence[dict[str, Any]], key: str = "error_normalised
 def table_by_manifest(rows: Sequence[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]:
     """Mean normalised errors per data set and method: sparse pairs, the matcher's seed pairs
     before refinement, the dense map; and the refinement time."""
-    header = ["manifest", "method", "sparse", "sparse before refine", "dense", "refine s", "ok", "failed"]
+    header = ["manifest", "method", "sparse", "sparse before refine", "dense", "refine s", "refine_basis s", "ok",
+              "failed"]
     body = []
     for man in sorted({r["manifest"] for r in rows}):
         for method in sorted({r["method"] for r in rows if r["manifest"] == man}):
@@ -80,7 +88,8 @@ def table_by_manifest(rows: Sequence[dict[str, Any]]) -> tuple[list[str], list[l
             body.append([man, method, _mean(r.get("error_normalised") for r in ok),
                          _mean(r.get("seed_error_normalised") for r in ok),
                          _mean(r.get("dense_error_normalised") for r in ok),
-                         _mean(r.get("refine") for r in ok), len(ok), len(mine) - len(ok)])
+                         _mean(r.get("refine") for r in ok), _total(r.get("refine_basis") for r in ok), len(ok),
+                         len(mine) - len(ok)])
     return header, body
 
 
