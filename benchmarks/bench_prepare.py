@@ -4,9 +4,13 @@ Run: ``.venv/bin/python benchmarks/bench_prepare.py [--sizes 5000 10000 20000 50
 Issue 13's goals: ``prepare`` of a 10k-vertex shape <= 1.5x its own eigenpair solve (the
 ``spectrum`` stage, the floor), a 28k-vertex input (TOSCA cat0, ``--raw``) <= 2x; the column
 ``total / spectrum`` is that ratio, measured in the same run (``spectrum``: the descriptors' 100
-eigenpairs; ``refine_basis``: the refiner's 60 more, by :func:`hiercorr.spectral.extend_spectrum`). Each input is prepared from a
-fresh copy of its mesh (no cached edges or components carried over); ``--repeat`` prepares
-every input that many times in turn, one row each.
+eigenpairs, the Laplacian built once included). Since issue 13's seventh part the refiners' 60
+more eigenpairs (:func:`hiercorr.spectral.extend_spectrum`) are no longer a preparation stage: they
+are computed when a refiner first asks (:attr:`hiercorr.PreparedShape.refine_spectrum`), once per
+shape; the columns ``refine_basis`` time that right after preparation, in the same process, and
+``with refine_basis / spectrum`` is what a refined match pays for a shape it meets first. Each
+input is prepared from a fresh copy of its mesh (no cached edges or components carried over);
+``--repeat`` prepares every input that many times in turn, one row each.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ def main() -> None:
     args = ap.parse_args()
     base = baseline_seconds()
     print(f"baseline (sparse LU of a 100x100 Poisson grid): {base * 1e3:.2f} ms\n")
-    stages = ["clean", "simplify", "repair", "spectrum", "refine_basis", "keypoints", "geodesics", "density", "orientation",
+    stages = ["clean", "simplify", "repair", "spectrum", "keypoints", "geodesics", "density", "orientation",
               "descriptors", "tree"]
     inputs = [(str(n), mesh_at(n), Pipeline({"preprocess": {"target_vertices": max(n, 100)}})) for n in args.sizes]
     if args.raw:
@@ -45,12 +49,15 @@ def main() -> None:
             t0 = time.perf_counter()
             shape = pipe.prepare(fresh)
             total = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            shape.refine_spectrum  # the refiners' basis, as the first refined match of this shape pays it
+            extra = time.perf_counter() - t1
             t = shape.timings
+            spec = max(t.get("spectrum", 0.0), 1e-12)
             rows.append([f"{mesh.n_vertices} ({label})", *[t.get(s, 0.0) / base for s in stages], total / base,
-                         total, total / max(t.get("spectrum", 0.0), 1e-12),
-                         (total - t.get("refine_basis", 0.0)) / max(t.get("spectrum", 0.0), 1e-12)])
+                         total, total / spec, extra / base, extra / spec, (total + extra) / spec])
     print(table(["vertices", *[f"{s} /base" for s in stages], "total /base", "total s", "total / spectrum",
-                 "without refine_basis / spectrum"], rows))
+                 "refine_basis /base", "refine_basis / spectrum", "with refine_basis / spectrum"], rows))
 
 
 if __name__ == "__main__":
