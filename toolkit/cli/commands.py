@@ -130,7 +130,8 @@ def cmd_match(args: argparse.Namespace) -> int:
     _say(f"{len(result)} correspondences; matching {t.get('matching', 0):.3f} s "
          f"(prepare {t.get('prepare_source', 0):.2f} s + {t.get('prepare_target', 0):.2f} s)"
          + (f"; dense map of {result.dense.size} vertices, refine {t.get('refine', 0):.2f} s"
-            if result.dense is not None else ""))
+            if result.dense is not None else "")
+         + (f" (+ the refiners' basis {t['refine_basis']:.2f} s, once per shape)" if t.get("refine_basis") else ""))
     if result.unmatched.size and result.config.get("partial", {}).get("enabled"):
         from collections import Counter
 
