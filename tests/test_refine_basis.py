@@ -12,8 +12,7 @@ import pickle
 import numpy as np
 import pytest
 
-from hiercorr import PreparedShape
-from hiercorr import spectral
+from hiercorr import PreparedShape, spectral
 from hiercorr.errors import InvalidMeshError, PreparedShapeError
 from hiercorr.pipeline import Pipeline
 from hiercorr.refine_basis import basis_path

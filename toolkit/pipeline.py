@@ -192,8 +192,8 @@ class Pipeline:
         from .decomposition import build_tree
         from .density import density_cutoff, density_filter, keypoint_density
         from .preprocess import clean_mesh, largest_component, simplify_mesh
-        from .repair import make_manifold
         from .refine_basis import RefineBasis
+        from .repair import make_manifold
         from .spectral import cotangent_laplacian, eigenpairs
 
         cfg = self.config
@@ -314,14 +314,14 @@ class Pipeline:
         if shape.original.content_hash != mesh.content_hash:
             log.warning("rebuilding cache entry %s: it holds another mesh", path)
             return None
-        shape.basis.keep_at(basis_path(path))  # type: ignore[union-attr]  # set in __post_init__
+        shape.basis.keep_at(basis_path(path))
         return shape
 
     def _cache_store(self, mesh: Mesh, shape: PreparedShape) -> None:
         path = self._cache_path(mesh)
         if path is not None:
             shape.save(path)
-            shape.basis.keep_at(basis_path(path))  # type: ignore[union-attr]  # set in __post_init__
+            shape.basis.keep_at(basis_path(path))
 
     # -- matching ------------------------------------------------------------------------------
     def match(self, source: MeshLike, target: MeshLike) -> MatchResult:
@@ -363,12 +363,12 @@ class Pipeline:
             log.warning("%s", w)
         warnings += list(found.warnings)
         slots = {id(s.basis): s.basis for s in (a, b)}.values()  # one slot when a shape meets itself
-        before = sum(slot.seconds for slot in slots)  # type: ignore[union-attr]  # set in __post_init__
+        before = sum(slot.seconds for slot in slots)
         with _timed(timings, "refine"):  # seeded by the pairs kept (after the partial filter)
             dense = self._refine(a, b, found if pairs is found.pairs else dataclasses.replace(found, pairs=pairs),
                                  part=ratio < 1.0)
         # the refiners' basis, computed (or read) when the refiner first asked: its own stage
-        timings["refine_basis"] = sum(slot.seconds for slot in slots) - before  # type: ignore[union-attr]
+        timings["refine_basis"] = sum(slot.seconds for slot in slots) - before
         timings["refine"] -= timings["refine_basis"]
         seed = None
         if dense is not None:  # the sparse pairs re-read from the dense map

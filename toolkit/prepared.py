@@ -86,8 +86,9 @@ class PreparedShape:
     refine_eigenpairs : int
         Eigenpairs of the refiners' basis (:attr:`refine_spectrum`; ``[spectrum]
         refine_eigenpairs``); at most ``spectrum.k`` (0 included) means no extension.
-    basis : RefineBasis or None
-        The slot that computes and keeps the refiners' basis (None: a new, empty one).
+    basis : RefineBasis
+        The slot that computes and keeps the refiners' basis (by default a new, empty one;
+        ``dataclasses.replace`` hands the same slot to the copy).
     """
 
     original: Mesh
@@ -109,11 +110,9 @@ class PreparedShape:
     normals: NDArray[np.float64] | None = None
     n_descriptor_eigenpairs: int = 0
     refine_eigenpairs: int = 0
-    basis: RefineBasis | None = field(default=None, repr=False)
+    basis: RefineBasis = field(default_factory=RefineBasis, repr=False)
 
     def __post_init__(self) -> None:
-        if self.basis is None:
-            set_frozen(self, "basis", RefineBasis())
         set_frozen(self, "refine_eigenpairs", int(self.refine_eigenpairs))
         set_frozen(self, "to_original", readonly(self.to_original, np.int64))
         set_frozen(self, "geodesics", readonly(self.geodesics, np.float64))
@@ -153,7 +152,7 @@ class PreparedShape:
         SpectralError
             If the extra eigenpairs cannot be computed.
         """
-        return self.basis.get(self)  # type: ignore[union-attr]  # set in __post_init__
+        return self.basis.get(self)
 
     @property
     def has_orientation(self) -> bool:
@@ -288,7 +287,7 @@ class PreparedShape:
         except Exception as exc:  # any malformed content: refuse, never trust
             raise PreparedShapeError(f"{p} is not a valid prepared shape: {type(exc).__name__}: {exc}") from None
         if full is not None:
-            shape.basis.give(full)  # type: ignore[union-attr]  # set in __post_init__
+            shape.basis.give(full)
         return shape
 
     def __repr__(self) -> str:

@@ -216,10 +216,10 @@ def _load(path: Path, shape: "PreparedShape") -> Spectrum:
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
         raise PreparedShapeError(f"{path} is not a readable basis file: {exc}") from None
     base = shape.spectrum
-    want = {"format": BASIS_FORMAT, "k0": base.k, "k": _wanted(shape),
-            "n": int(base.eigenvectors.shape[0]), "fingerprint": _fingerprint(shape)}
+    n, extra = int(base.eigenvectors.shape[0]), _wanted(shape) - base.k
+    want = {"format": BASIS_FORMAT, "k0": base.k, "k": _wanted(shape), "n": n, "fingerprint": _fingerprint(shape)}
     got = {key: meta.get(key) for key in want}
-    if got != want or phi.shape != (want["n"], want["k"] - want["k0"]) or lam.shape != (want["k"] - want["k0"],):
+    if got != want or phi.shape != (n, extra) or lam.shape != (extra,):
         raise PreparedShapeError(f"{path} holds another basis: expected {want}, got {got} and arrays "
                                  f"{lam.shape}, {phi.shape}")
     return Spectrum(np.concatenate([base.eigenvalues, lam]), np.concatenate([base.eigenvectors, phi], axis=1),
