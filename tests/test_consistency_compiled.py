@@ -184,3 +184,39 @@ def test_a_kernel_that_fails_to_compile_falls_back_to_numpy(pair, monkeypatch):
     s, t = _matcher_pairs(3, 30, 4)
     _equal(refine_pairs(geo_s, geo_t, frames_s, frames_t, desc_s, desc_t, s, t, ConsistencyParams()),
            ref_refine(geo_s, geo_t, frames_s, frames_t, desc_s, desc_t, s, t, ConsistencyParams()))
+
+
+@pytest.mark.parametrize("p", [1, 2, 7, 8, 9, 15, 16, 28, 45, 60, 64, 100, 127, 128])
+def test_fused_means_are_numpys(p):
+    """issue 13, seventh part: the means of the anchor / orientation costs and of the re-matching
+    without their (n, m, p) temporaries, in numpy's pairwise order, to the bit (NaN where NaN)."""
+    if not compiled.available():
+        pytest.skip("numba not available")
+    rng = np.random.default_rng(p)
+    x = rng.normal(size=(5, p)) * 10.0 ** rng.uniform(-4, 4, size=(5, p))
+    y = rng.normal(size=(6, p))
+    x[3, p // 2] = np.nan
+    _equal([compiled.mean_abs_diff(x, y)], [np.abs(x[:, None, :] - y[None, :, :]).mean(axis=2)])
+    tab_s, tab_t = rng.normal(size=(9, 9, 9)), rng.normal(size=(9, 9, 9))
+    rows, cols = rng.integers(0, 9, 4), rng.integers(0, 9, 5)
+    p1, p2, q1, q2 = (rng.integers(0, 9, (4, p)) for _ in range(4))
+    full = np.ascontiguousarray(compiled.rematch_orientation(tab_s, tab_t, rows, cols, p1, p2, q1, q2))
+    _equal([compiled.rematch_mean(tab_s, tab_t, rows, cols, p1, p2, q1, q2)], [full.mean(axis=2)])
+
+
+def test_anchor_and_orientation_costs_are_the_same_with_and_without_numba(pair, monkeypatch):
+    """The leaf IQPs' anchor and orientation costs: compiled means (rows up to PAIRWISE_BLOCK) and
+    numpy's (longer rows, or no numba) give the same bits."""
+    from hiercorr import matching
+
+    geo_s, geo_t, frames_s, frames_t, *_ = pair
+    tables = (triple_table(*frames_s), triple_table(*frames_t))
+    rows, cols, anchors = np.arange(0, 12), np.arange(5, 25), np.arange(20, 40)
+
+    def costs():
+        return [matching.anchor_costs(geo_s, geo_t, rows, cols, anchors, anchors, 0.7),
+                matching._orientation_costs(tables, rows, cols, anchors[:9], anchors[:9], 0.3)]
+
+    fused = costs()
+    monkeypatch.setattr(compiled, "PAIRWISE_BLOCK", 0)  # every mean by numpy, as before
+    _equal(fused, costs())

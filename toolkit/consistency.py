@@ -374,19 +374,25 @@ def rematch_costs(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], frames
         ``mean |T_s(i, a, a') - T_t(j, b, b')|`` over the pairs of the ``n_near`` anchors
         nearest ``i``; 0 without frames or with fewer than two anchors.
     """
-    geo = np.abs(geo_s[np.ix_(rows, anchors_s)][:, None, :] - geo_t[np.ix_(cols, anchors_t)][None, :, :]).mean(axis=2)
+    ga, gb = geo_s[np.ix_(rows, anchors_s)], geo_t[np.ix_(cols, anchors_t)]  # (n, a), (m, a)
+    if _compiled() and 0 < anchors_s.size <= compiled.PAIRWISE_BLOCK:  # the same means, no (n, m, a) temporary
+        geo = compiled.mean_abs_diff(ga, gb)
+    else:
+        geo = np.abs(ga[:, None, :] - gb[None, :, :]).mean(axis=2)
     ori = np.zeros_like(geo)
     tab = triple_tables(frames_s, frames_t, triples)
     if tab is None or anchors_s.size < 2:
         return geo, ori
     # every row at once: its n_near anchors nearest on the source (ties by anchor index), the
     # pairs of them, and the (n, m, p) distortions, reduced along p as row by row before
-    d = np.round(geo_s[np.ix_(rows, anchors_s)], 9)  # (n, a)
+    d = np.round(ga, 9)  # (n, a)
     near = np.lexsort((np.broadcast_to(anchors_s, d.shape), d), axis=-1)[:, : max(n_near, 2)]
     i1, i2 = _upper(near.shape[1])
     p1, p2 = anchors_s[near[:, i1]], anchors_s[near[:, i2]]  # (n, p) source anchors
     q1, q2 = anchors_t[near[:, i1]], anchors_t[near[:, i2]]  # (n, p) their target partners
     if _compiled():
+        if p1.shape[1] <= compiled.PAIRWISE_BLOCK:  # the distortions and their mean in one pass
+            return geo, compiled.rematch_mean(tab[0], tab[1], rows, cols, p1, p2, q1, q2)
         dist = compiled.rematch_orientation(tab[0], tab[1], rows, cols, p1, p2, q1, q2)
     else:
         ts = tab[0][rows[:, None], p1, p2]  # (n, p)

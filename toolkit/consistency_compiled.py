@@ -19,7 +19,11 @@ answers do not depend on whether numba is there: :mod:`hiercorr.consistency` cal
   its two transposed temporaries (1.6-1.9 ms against 2.3-3.5 ms at k = 94);
 * :func:`seed_matrices` is ``consistent_seeds``' compatibility matrix and its pairwise test;
 * :func:`rematch_orientation` is ``rematch_costs``'s ``(n, m, p)`` distortions against pairs of
-  the nearest anchors (numpy takes the mean over ``p``).
+  the nearest anchors (numpy takes the mean over ``p``);
+* :func:`mean_abs_diff` is ``np.abs(x[:, None, :] - y[None, :, :]).mean(axis=2)`` without the
+  ``(n, m, p)`` temporary, its sums in numpy's pairwise order (:func:`_pairwise_sum`), and
+  :func:`rematch_mean` is :func:`rematch_orientation`'s mean the same way (issue 13, seventh
+  part): the anchor and orientation costs of the leaf IQPs and the re-matching's distortions.
 
 numba is imported and the kernels wrapped on the first :func:`available` (as in
 :mod:`hiercorr.qap_compiled`); a first compile takes a few seconds once per installation
@@ -35,11 +39,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["available", "disable", "consensus", "agreement_products", "rematch_orientation", "seed_matrices",
-           "cyclic_mean"]
+           "cyclic_mean", "mean_abs_diff", "rematch_mean", "PAIRWISE_BLOCK"]
 
 log = logging.getLogger(__name__)
 
-_KERNELS = ("_select", "_pair_in", "_order_pair", "_quantile_of", "_consensus", "_agreement", "_rematch", "_seed_matrices", "_cyclic_mean")
+_KERNELS = ("_select", "_pair_in", "_order_pair", "_quantile_of", "_consensus", "_agreement", "_rematch", "_seed_matrices",
+            "_cyclic_mean", "_pairwise_sum", "_mean_abs_diff", "_rematch_mean")
 _ready: list[bool] = []  # [] until the first available(); then [True] or [False]
 
 
@@ -70,6 +75,9 @@ def _warm() -> None:
     _rematch(tab, tab, idx, idx, pick, pick, pick, pick)
     _seed_matrices(g, g, idx, idx, np.ones(4), 0.05)
     _cyclic_mean(tab, np.empty_like(tab))
+    _mean_abs_diff(g, g)
+    _rematch_mean(tab, tab, idx, idx, pick, pick, pick, pick)
+    _pairwise_sum(np.linspace(0.0, 1.0, 100), 0, 100)
     _order_pair(np.linspace(0.0, 1.0, 300), 300, 150)
 
 
@@ -305,3 +313,91 @@ def cyclic_mean(o: NDArray[np.float64]) -> NDArray[np.float64]:
     t = np.empty_like(o)  # numpy's allocation (numba's own is slower to page in at 7 MB)
     _cyclic_mean(o, t)
     return t
+
+
+PAIRWISE_BLOCK = 128
+"""numpy's ``PW_BLOCKSIZE``: rows of at most this many values are summed by eight running sums;
+:func:`mean_abs_diff` and :func:`rematch_mean` take rows up to this length (the callers use numpy
+for longer ones)."""
+
+
+def _pairwise_sum(a: NDArray[np.float64], lo: int, n: int) -> float:
+    """``a[lo:lo + n].sum()`` in numpy's order for ``n <=`` :data:`PAIRWISE_BLOCK` (numpy's
+    ``pairwise_sum`` of an add reduction along a contiguous axis): below 8 values one running sum
+    from 0; else eight running sums over the values in strides of 8, combined as ``((r0 + r1) +
+    (r2 + r3)) + ((r4 + r5) + (r6 + r7))``, then the rest added one by one. (Longer rows, which
+    numpy splits in halves, go to numpy: a recursive kernel crashes when numba loads it from its
+    cache.)"""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    stop = n - n % 8
+    while i < stop:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+def _mean_abs_diff(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    n, p = x.shape
+    m = y.shape[0]
+    out = np.empty((n, m))
+    buf = np.empty(p)
+    for i in range(n):
+        for j in range(m):
+            for e in range(p):
+                buf[e] = abs(x[i, e] - y[j, e])
+            out[i, j] = _pairwise_sum(buf, 0, p) / p
+    return out
+
+
+def mean_abs_diff(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.abs(x[:, None, :] - y[None, :, :]).mean(axis=2)`` of ``(n, p)`` and ``(m, p)`` arrays,
+    ``1 <= p <=`` :data:`PAIRWISE_BLOCK`: (n, m), the same bits."""
+    return _mean_abs_diff(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64))
+
+
+def _rematch_mean(tab_s: NDArray[np.float64], tab_t: NDArray[np.float64], rows: NDArray[np.int64],
+                  cols: NDArray[np.int64], p1: NDArray[np.int64], p2: NDArray[np.int64], q1: NDArray[np.int64],
+                  q2: NDArray[np.int64]) -> NDArray[np.float64]:
+    n, p = p1.shape
+    m = cols.size
+    out = np.empty((n, m))
+    ts = np.empty(p)
+    buf = np.empty(p)
+    for a in range(n):
+        i = rows[a]
+        for e in range(p):
+            ts[e] = tab_s[i, p1[a, e], p2[a, e]]
+        for b in range(m):
+            j = cols[b]
+            for e in range(p):
+                buf[e] = abs(tab_t[j, q1[a, e], q2[a, e]] - ts[e])
+            out[a, b] = _pairwise_sum(buf, 0, p) / p
+    return out
+
+
+def rematch_mean(tab_s: NDArray[np.float64], tab_t: NDArray[np.float64], rows: NDArray[np.int64],
+                 cols: NDArray[np.int64], p1: NDArray[np.int64], p2: NDArray[np.int64],
+                 q1: NDArray[np.int64], q2: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``rematch_orientation(...).mean(axis=2)`` (``1 <= p <=`` :data:`PAIRWISE_BLOCK`) without
+    the ``(n, m, p)`` array: (n, m), the same bits."""
+    def c(x: NDArray[np.int64]) -> NDArray[np.int64]:
+        return np.ascontiguousarray(x, dtype=np.int64)
+    return _rematch_mean(tab_s, tab_t, c(rows), c(cols), c(p1), c(p2), c(q1), c(q2))

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.distance import cdist
 
+from . import consistency_compiled as compiled
 from .consistency import ConsistencyParams, refine_pairs, triple_tables
 from .errors import SolverError
 from .iqp import IQPProblem, IQPSolution, candidate_mask
@@ -254,7 +255,16 @@ def anchor_costs(geo_rows: ArrayLike, geo_cols: ArrayLike, rows: ArrayLike, cols
         return None
     dr = np.asarray(geo_rows, dtype=np.float64)[np.ix_(np.asarray(rows, dtype=np.int64), ar)]
     dc = np.asarray(geo_cols, dtype=np.float64)[np.ix_(np.asarray(cols, dtype=np.int64), ac)]
-    return weight * np.abs(dr[:, None, :] - dc[None, :, :]).mean(axis=2)
+    return weight * _mean_abs_diff(dr, dc)
+
+
+def _mean_abs_diff(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.abs(x[:, None, :] - y[None, :, :]).mean(axis=2)``: (n, m) of (n, p) and (m, p), p >= 1;
+    compiled when numba is there (the same bits, without the (n, m, p) temporary; issue 13,
+    seventh part)."""
+    if compiled.available() and 0 < x.shape[1] <= compiled.PAIRWISE_BLOCK:
+        return compiled.mean_abs_diff(x, y)
+    return np.abs(x[:, None, :] - y[None, :, :]).mean(axis=2)
 
 
 def reference_pairs(geo_rows: ArrayLike, center: int, anchors_rows: ArrayLike, anchors_cols: ArrayLike,
@@ -345,7 +355,7 @@ def _orientation_costs(tables: tuple[NDArray[np.float64], NDArray[np.float64]], 
     c = np.asarray(cols, dtype=np.int64).reshape(-1)
     tr = tables[0][r[:, None], rr[i1][None, :], rr[i2][None, :]]  # (n, p)
     tc = tables[1][c[:, None], rc[i1][None, :], rc[i2][None, :]]  # (m, p)
-    return weight * np.abs(tr[:, None, :] - tc[None, :, :]).mean(axis=2)
+    return weight * _mean_abs_diff(tr, tc)
 
 
 def _orientation_terms(tables: tuple[NDArray[np.float64], NDArray[np.float64]] | None, rows: NDArray[np.int64],
