@@ -23,7 +23,9 @@ answers do not depend on whether numba is there: :mod:`hiercorr.consistency` cal
 * :func:`mean_abs_diff` is ``np.abs(x[:, None, :] - y[None, :, :]).mean(axis=2)`` without the
   ``(n, m, p)`` temporary, its sums in numpy's pairwise order (:func:`_pairwise_sum`), and
   :func:`rematch_mean` is :func:`rematch_orientation`'s mean the same way (issue 13, seventh
-  part): the anchor and orientation costs of the leaf IQPs and the re-matching's distortions.
+  part): the anchor and orientation costs of the leaf IQPs and the re-matching's distortions;
+* :func:`greedy` is ``consistent_seeds``' greedy discretisation (its mean orientation
+  distortions summed in numpy's order), without a Python loop over the candidates.
 
 numba is imported and the kernels wrapped on the first :func:`available` (as in
 :mod:`hiercorr.qap_compiled`); a first compile takes a few seconds once per installation
@@ -39,12 +41,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["available", "disable", "consensus", "agreement_products", "rematch_orientation", "seed_matrices",
-           "cyclic_mean", "mean_abs_diff", "rematch_mean", "PAIRWISE_BLOCK"]
+           "cyclic_mean", "mean_abs_diff", "rematch_mean", "greedy", "PAIRWISE_BLOCK"]
 
 log = logging.getLogger(__name__)
 
 _KERNELS = ("_select", "_pair_in", "_order_pair", "_quantile_of", "_consensus", "_agreement", "_rematch", "_seed_matrices",
-            "_cyclic_mean", "_pairwise_sum", "_mean_abs_diff", "_rematch_mean")
+            "_cyclic_mean", "_pairwise_sum", "_mean_abs_diff", "_rematch_mean", "_greedy")
 _ready: list[bool] = []  # [] until the first available(); then [True] or [False]
 
 
@@ -78,6 +80,7 @@ def _warm() -> None:
     _mean_abs_diff(g, g)
     _rematch_mean(tab, tab, idx, idx, pick, pick, pick, pick)
     _pairwise_sum(np.linspace(0.0, 1.0, 100), 0, 100)
+    _greedy(idx, idx, idx, np.ones(4, dtype=np.bool_), np.ones((4, 4), dtype=np.bool_), tab, tab, True, 0.3, 12)
     _order_pair(np.linspace(0.0, 1.0, 300), 300, 150)
 
 
@@ -401,3 +404,49 @@ def rematch_mean(tab_s: NDArray[np.float64], tab_t: NDArray[np.float64], rows: N
     def c(x: NDArray[np.int64]) -> NDArray[np.int64]:
         return np.ascontiguousarray(x, dtype=np.int64)
     return _rematch_mean(tab_s, tab_t, c(rows), c(cols), c(p1), c(p2), c(q1), c(q2))
+
+
+def _greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], order: NDArray[np.int64],
+            alive: NDArray[np.bool_], dist_ok: NDArray[np.bool_], tab_s: NDArray[np.float64],
+            tab_t: NDArray[np.float64], with_tables: bool, max_orientation: float,
+            n_check: int) -> NDArray[np.int64]:
+    p = cand_s.size
+    chosen = np.empty(p, dtype=np.int64)
+    buf = np.empty(max(n_check * (n_check - 1) // 2, 1))
+    nc = 0
+    for a in order:
+        if not alive[a]:
+            continue
+        if with_tables and nc >= 2:
+            c = min(nc, n_check)
+            cnt = 0
+            sa, ta = cand_s[a], cand_t[a]
+            for i in range(c):  # the triangles (i < j) of the first chosen, as np.triu_indices
+                for j in range(i + 1, c):
+                    ci, cj = chosen[i], chosen[j]
+                    buf[cnt] = abs(tab_s[sa, cand_s[ci], cand_s[cj]] - tab_t[ta, cand_t[ci], cand_t[cj]])
+                    cnt += 1
+            if _pairwise_sum(buf, 0, cnt) / cnt > max_orientation:
+                alive[a] = False
+                continue
+        chosen[nc] = a
+        nc += 1
+        sa, ta = cand_s[a], cand_t[a]
+        for b in range(p):
+            alive[b] = alive[b] and cand_s[b] != sa and cand_t[b] != ta and dist_ok[a, b]
+    return chosen[:nc].copy()
+
+
+def greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], order: NDArray[np.int64], alive: NDArray[np.bool_],
+           dist_ok: NDArray[np.bool_], tab_s: NDArray[np.float64] | None, tab_t: NDArray[np.float64] | None,
+           max_orientation: float, n_check: int) -> NDArray[np.int64]:
+    """``consistency._greedy``'s choice, candidates visited in ``order`` (``alive`` is updated);
+    ``n_check (n_check - 1) / 2 <=`` :data:`PAIRWISE_BLOCK`."""
+    with_tables = tab_s is not None and tab_t is not None
+    if tab_s is None or tab_t is None:
+        tab_s = tab_t = np.zeros((1, 1, 1))  # not read
+    def c(x: NDArray[np.int64]) -> NDArray[np.int64]:
+        return np.ascontiguousarray(x, dtype=np.int64)
+    return _greedy(c(cand_s), c(cand_t), c(order), np.ascontiguousarray(alive, dtype=np.bool_),
+                   np.ascontiguousarray(dist_ok, dtype=np.bool_), tab_s, tab_t, with_tables,
+                   float(max_orientation), int(n_check))
