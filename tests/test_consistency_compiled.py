@@ -220,3 +220,24 @@ def test_anchor_and_orientation_costs_are_the_same_with_and_without_numba(pair, 
     fused = costs()
     monkeypatch.setattr(compiled, "PAIRWISE_BLOCK", 0)  # every mean by numpy, as before
     _equal(fused, costs())
+
+
+@pytest.mark.parametrize("n_near", [2, 3, 8, 16, 17])
+def test_rematch_costs_with_ties_and_repeats(n_near, monkeypatch):
+    """rematch_costs with the compiled means against numpy, where the rounded distances tie
+    (integers) and anchors repeat (numpy's stable lexsort decides the nearest ones)."""
+    if not compiled.available():
+        pytest.skip("numba not available")
+    rng = np.random.default_rng(n_near)
+    k = 30
+    geo_s = rng.integers(0, 4, (k, k)).astype(float)
+    geo_t = rng.integers(0, 4, (k, k)).astype(float)
+    tables = (rng.normal(size=(k, k, k)), rng.normal(size=(k, k, k)))
+    anchors_s = np.concatenate([rng.choice(k, 12, replace=False), [3, 3]])
+    anchors_t = rng.integers(0, k, anchors_s.size)
+    rows, cols = np.arange(0, 10), np.arange(5, 20)
+    frames = (np.zeros((k, k, 3)), np.zeros((k, 3)))  # not read: the tables are given
+    fused = rematch_costs(geo_s, geo_t, frames, frames, rows, cols, anchors_s, anchors_t, n_near, triples=tables)
+    monkeypatch.setattr(consistency, "_compiled", lambda: False)
+    _equal(fused, rematch_costs(geo_s, geo_t, frames, frames, rows, cols, anchors_s, anchors_t, n_near,
+                                triples=tables))
