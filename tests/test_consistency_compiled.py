@@ -241,3 +241,15 @@ def test_rematch_costs_with_ties_and_repeats(n_near, monkeypatch):
     monkeypatch.setattr(consistency, "_compiled", lambda: False)
     _equal(fused, rematch_costs(geo_s, geo_t, frames, frames, rows, cols, anchors_s, anchors_t, n_near,
                                 triples=tables))
+
+
+@pytest.mark.parametrize("d", [0, 1, 7, 8, 16, 100, 101, 128])
+def test_row_distances_are_numpys_norms(d):
+    """The step's descriptor distances: numpy's norm (sqrt of the pairwise sum of squares), to the bit."""
+    if not compiled.available():
+        pytest.skip("numba not available")
+    rng = np.random.default_rng(d)
+    x, y = rng.normal(size=(7, d)) * 10.0 ** rng.uniform(-3, 3, size=(7, d)), rng.normal(size=(9, d))
+    if d:
+        x[2, 0], y[4, d - 1] = np.nan, np.inf
+    _equal([compiled.row_distances(x, y)], [np.linalg.norm(x[:, None, :] - y[None, :, :], axis=2)])

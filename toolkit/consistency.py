@@ -410,6 +410,8 @@ def _descriptor_distances(ds: NDArray[np.float64], dt: NDArray[np.float64], scal
     """(k_s, k_t): ``||ds[i] - dt[j]|| / scale``, once a match: the seed candidates and every
     re-matching round read it (the rounds' rows x cols blocks of it are, to the bit, what they
     computed for themselves before issue 13's fifth part)."""
+    if _compiled() and ds.shape[1] <= compiled.PAIRWISE_BLOCK:  # the same norms without temporaries
+        return compiled.row_distances(ds, dt) / float(scale)
     out = np.empty((ds.shape[0], dt.shape[0]))
     rows = max(1, 32768 // max(dt.size, 1))  # blocks of <= 256 kB: a (k_s, k_t, d) temporary is ~7 MB
     for i in range(0, ds.shape[0], rows):  # each entry is reduced along d exactly as in one block

@@ -24,6 +24,8 @@ answers do not depend on whether numba is there: :mod:`hiercorr.consistency` cal
   ``(n, m, p)`` temporary, its sums in numpy's pairwise order (:func:`_pairwise_sum`), and
   :func:`rematch_mean` is :func:`rematch_orientation`'s mean the same way (issue 13, seventh
   part): the anchor and orientation costs of the leaf IQPs and the re-matching's distortions;
+* :func:`row_distances` is ``np.linalg.norm(x[:, None, :] - y[None, :, :], axis=2)`` (numpy's
+  ``sqrt`` of the pairwise sum of squares) without the temporary: the step's descriptor distances;
 * :func:`greedy` is ``consistent_seeds``' greedy discretisation (its mean orientation
   distortions summed in numpy's order), without a Python loop over the candidates.
 
@@ -41,12 +43,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["available", "disable", "consensus", "agreement_products", "rematch_orientation", "seed_matrices",
-           "cyclic_mean", "mean_abs_diff", "rematch_mean", "greedy", "PAIRWISE_BLOCK"]
+           "cyclic_mean", "mean_abs_diff", "rematch_mean", "greedy", "row_distances", "PAIRWISE_BLOCK"]
 
 log = logging.getLogger(__name__)
 
 _KERNELS = ("_select", "_pair_in", "_order_pair", "_quantile_of", "_consensus", "_agreement", "_rematch", "_seed_matrices",
-            "_cyclic_mean", "_pairwise_sum", "_mean_abs_diff", "_rematch_mean", "_greedy")
+            "_cyclic_mean", "_pairwise_sum", "_mean_abs_diff", "_rematch_mean", "_greedy", "_row_distances")
 _ready: list[bool] = []  # [] until the first available(); then [True] or [False]
 
 
@@ -81,6 +83,7 @@ def _warm() -> None:
     _rematch_mean(tab, tab, idx, idx, pick, pick, pick, pick)
     _pairwise_sum(np.linspace(0.0, 1.0, 100), 0, 100)
     _greedy(idx, idx, idx, np.ones(4, dtype=np.bool_), np.ones((4, 4), dtype=np.bool_), tab, tab, True, 0.3, 12)
+    _row_distances(g, g)
     _order_pair(np.linspace(0.0, 1.0, 300), 300, 150)
 
 
@@ -450,3 +453,23 @@ def greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], order: NDArray[
     return _greedy(c(cand_s), c(cand_t), c(order), np.ascontiguousarray(alive, dtype=np.bool_),
                    np.ascontiguousarray(dist_ok, dtype=np.bool_), tab_s, tab_t, with_tables,
                    float(max_orientation), int(n_check))
+
+
+def _row_distances(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    n, d = x.shape
+    m = y.shape[0]
+    out = np.empty((n, m))
+    buf = np.empty(max(d, 1))
+    for i in range(n):
+        for j in range(m):
+            for e in range(d):
+                v = x[i, e] - y[j, e]
+                buf[e] = v * v
+            out[i, j] = math.sqrt(_pairwise_sum(buf, 0, d))
+    return out
+
+
+def row_distances(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.linalg.norm(x[:, None, :] - y[None, :, :], axis=2)`` of ``(n, d)`` and ``(m, d)``
+    arrays, ``d <=`` :data:`PAIRWISE_BLOCK`: (n, m), the same bits."""
+    return _row_distances(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64))
