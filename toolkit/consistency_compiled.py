@@ -42,6 +42,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from ._pairwise import PAIRWISE_BLOCK
+from ._pairwise import pairwise_sum as _pairwise_sum
+
 __all__ = ["available", "disable", "consensus", "agreement_products", "rematch_orientation", "seed_matrices",
            "cyclic_mean", "mean_abs_diff", "rematch_mean", "greedy", "row_distances", "PAIRWISE_BLOCK"]
 
@@ -319,45 +322,6 @@ def cyclic_mean(o: NDArray[np.float64]) -> NDArray[np.float64]:
     t = np.empty_like(o)  # numpy's allocation (numba's own is slower to page in at 7 MB)
     _cyclic_mean(o, t)
     return t
-
-
-PAIRWISE_BLOCK = 128
-"""numpy's ``PW_BLOCKSIZE``: rows of at most this many values are summed by eight running sums;
-:func:`mean_abs_diff` and :func:`rematch_mean` take rows up to this length (the callers use numpy
-for longer ones)."""
-
-
-def _pairwise_sum(a: NDArray[np.float64], lo: int, n: int) -> float:
-    """``a[lo:lo + n].sum()`` in numpy's order for ``n <=`` :data:`PAIRWISE_BLOCK` (numpy's
-    ``pairwise_sum`` of an add reduction along a contiguous axis): below 8 values one running sum
-    from 0; else eight running sums over the values in strides of 8, combined as ``((r0 + r1) +
-    (r2 + r3)) + ((r4 + r5) + (r6 + r7))``, then the rest added one by one. (Longer rows, which
-    numpy splits in halves, go to numpy: a recursive kernel crashes when numba loads it from its
-    cache.)"""
-    if n < 8:
-        res = 0.0
-        for i in range(n):
-            res += a[lo + i]
-        return res
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-    i = 8
-    stop = n - n % 8
-    while i < stop:
-        r0 += a[lo + i]
-        r1 += a[lo + i + 1]
-        r2 += a[lo + i + 2]
-        r3 += a[lo + i + 3]
-        r4 += a[lo + i + 4]
-        r5 += a[lo + i + 5]
-        r6 += a[lo + i + 6]
-        r7 += a[lo + i + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        res += a[lo + i]
-        i += 1
-    return res
 
 
 def _mean_abs_diff(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
