@@ -184,3 +184,72 @@ def test_a_kernel_that_fails_to_compile_falls_back_to_numpy(pair, monkeypatch):
     s, t = _matcher_pairs(3, 30, 4)
     _equal(refine_pairs(geo_s, geo_t, frames_s, frames_t, desc_s, desc_t, s, t, ConsistencyParams()),
            ref_refine(geo_s, geo_t, frames_s, frames_t, desc_s, desc_t, s, t, ConsistencyParams()))
+
+
+@pytest.mark.parametrize("p", [1, 2, 7, 8, 9, 15, 16, 28, 45, 60, 64, 100, 127, 128])
+def test_fused_means_are_numpys(p):
+    """issue 13, seventh part: the means of the anchor / orientation costs and of the re-matching
+    without their (n, m, p) temporaries, in numpy's pairwise order, to the bit (NaN where NaN)."""
+    if not compiled.available():
+        pytest.skip("numba not available")
+    rng = np.random.default_rng(p)
+    x = rng.normal(size=(5, p)) * 10.0 ** rng.uniform(-4, 4, size=(5, p))
+    y = rng.normal(size=(6, p))
+    x[3, p // 2] = np.nan
+    _equal([compiled.mean_abs_diff(x, y)], [np.abs(x[:, None, :] - y[None, :, :]).mean(axis=2)])
+    tab_s, tab_t = rng.normal(size=(9, 9, 9)), rng.normal(size=(9, 9, 9))
+    rows, cols = rng.integers(0, 9, 4), rng.integers(0, 9, 5)
+    p1, p2, q1, q2 = (rng.integers(0, 9, (4, p)) for _ in range(4))
+    full = np.ascontiguousarray(compiled.rematch_orientation(tab_s, tab_t, rows, cols, p1, p2, q1, q2))
+    _equal([compiled.rematch_mean(tab_s, tab_t, rows, cols, p1, p2, q1, q2)], [full.mean(axis=2)])
+
+
+def test_anchor_and_orientation_costs_are_the_same_with_and_without_numba(pair, monkeypatch):
+    """The leaf IQPs' anchor and orientation costs: compiled means (rows up to PAIRWISE_BLOCK) and
+    numpy's (longer rows, or no numba) give the same bits."""
+    from hiercorr import matching
+
+    geo_s, geo_t, frames_s, frames_t, *_ = pair
+    tables = (triple_table(*frames_s), triple_table(*frames_t))
+    rows, cols, anchors = np.arange(0, 12), np.arange(5, 25), np.arange(20, 40)
+
+    def costs():
+        return [matching.anchor_costs(geo_s, geo_t, rows, cols, anchors, anchors, 0.7),
+                matching._orientation_costs(tables, rows, cols, anchors[:9], anchors[:9], 0.3)]
+
+    fused = costs()
+    monkeypatch.setattr(compiled, "PAIRWISE_BLOCK", 0)  # every mean by numpy, as before
+    _equal(fused, costs())
+
+
+@pytest.mark.parametrize("n_near", [2, 3, 8, 16, 17])
+def test_rematch_costs_with_ties_and_repeats(n_near, monkeypatch):
+    """rematch_costs with the compiled means against numpy, where the rounded distances tie
+    (integers) and anchors repeat (numpy's stable lexsort decides the nearest ones)."""
+    if not compiled.available():
+        pytest.skip("numba not available")
+    rng = np.random.default_rng(n_near)
+    k = 30
+    geo_s = rng.integers(0, 4, (k, k)).astype(float)
+    geo_t = rng.integers(0, 4, (k, k)).astype(float)
+    tables = (rng.normal(size=(k, k, k)), rng.normal(size=(k, k, k)))
+    anchors_s = np.concatenate([rng.choice(k, 12, replace=False), [3, 3]])
+    anchors_t = rng.integers(0, k, anchors_s.size)
+    rows, cols = np.arange(0, 10), np.arange(5, 20)
+    frames = (np.zeros((k, k, 3)), np.zeros((k, 3)))  # not read: the tables are given
+    fused = rematch_costs(geo_s, geo_t, frames, frames, rows, cols, anchors_s, anchors_t, n_near, triples=tables)
+    monkeypatch.setattr(consistency, "_compiled", lambda: False)
+    _equal(fused, rematch_costs(geo_s, geo_t, frames, frames, rows, cols, anchors_s, anchors_t, n_near,
+                                triples=tables))
+
+
+@pytest.mark.parametrize("d", [0, 1, 7, 8, 16, 100, 101, 128])
+def test_row_distances_are_numpys_norms(d):
+    """The step's descriptor distances: numpy's norm (sqrt of the pairwise sum of squares), to the bit."""
+    if not compiled.available():
+        pytest.skip("numba not available")
+    rng = np.random.default_rng(d)
+    x, y = rng.normal(size=(7, d)) * 10.0 ** rng.uniform(-3, 3, size=(7, d)), rng.normal(size=(9, d))
+    if d:
+        x[2, 0], y[4, d - 1] = np.nan, np.inf
+    _equal([compiled.row_distances(x, y)], [np.linalg.norm(x[:, None, :] - y[None, :, :], axis=2)])

@@ -234,6 +234,9 @@ def _greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], vec: NDArray[n
     alive = vec > 1e-9
     chosen: list[int] = []
     order = np.lexsort((np.arange(vec.size), -np.round(vec, 12)))
+    if _compiled() and 1 <= n_check * (n_check - 1) // 2 <= compiled.PAIRWISE_BLOCK:  # the same choice, compiled
+        return compiled.greedy(cand_s, cand_t, order, alive, dist_ok, *(tab if tab is not None else (None, None)),
+                               max_orientation, n_check)
     for a in order:
         if not alive[a]:
             continue
@@ -374,19 +377,25 @@ def rematch_costs(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], frames
         ``mean |T_s(i, a, a') - T_t(j, b, b')|`` over the pairs of the ``n_near`` anchors
         nearest ``i``; 0 without frames or with fewer than two anchors.
     """
-    geo = np.abs(geo_s[np.ix_(rows, anchors_s)][:, None, :] - geo_t[np.ix_(cols, anchors_t)][None, :, :]).mean(axis=2)
+    ga, gb = geo_s[np.ix_(rows, anchors_s)], geo_t[np.ix_(cols, anchors_t)]  # (n, a), (m, a)
+    if _compiled() and 0 < anchors_s.size <= compiled.PAIRWISE_BLOCK:  # the same means, no (n, m, a) temporary
+        geo = compiled.mean_abs_diff(ga, gb)
+    else:
+        geo = np.abs(ga[:, None, :] - gb[None, :, :]).mean(axis=2)
     ori = np.zeros_like(geo)
     tab = triple_tables(frames_s, frames_t, triples)
     if tab is None or anchors_s.size < 2:
         return geo, ori
     # every row at once: its n_near anchors nearest on the source (ties by anchor index), the
     # pairs of them, and the (n, m, p) distortions, reduced along p as row by row before
-    d = np.round(geo_s[np.ix_(rows, anchors_s)], 9)  # (n, a)
+    d = np.round(ga, 9)  # (n, a)
     near = np.lexsort((np.broadcast_to(anchors_s, d.shape), d), axis=-1)[:, : max(n_near, 2)]
     i1, i2 = _upper(near.shape[1])
     p1, p2 = anchors_s[near[:, i1]], anchors_s[near[:, i2]]  # (n, p) source anchors
     q1, q2 = anchors_t[near[:, i1]], anchors_t[near[:, i2]]  # (n, p) their target partners
     if _compiled():
+        if p1.shape[1] <= compiled.PAIRWISE_BLOCK:  # the distortions and their mean in one pass
+            return geo, compiled.rematch_mean(tab[0], tab[1], rows, cols, p1, p2, q1, q2)
         dist = compiled.rematch_orientation(tab[0], tab[1], rows, cols, p1, p2, q1, q2)
     else:
         ts = tab[0][rows[:, None], p1, p2]  # (n, p)
@@ -401,6 +410,8 @@ def _descriptor_distances(ds: NDArray[np.float64], dt: NDArray[np.float64], scal
     """(k_s, k_t): ``||ds[i] - dt[j]|| / scale``, once a match: the seed candidates and every
     re-matching round read it (the rounds' rows x cols blocks of it are, to the bit, what they
     computed for themselves before issue 13's fifth part)."""
+    if _compiled() and ds.shape[1] <= compiled.PAIRWISE_BLOCK:  # the same norms without temporaries
+        return compiled.row_distances(ds, dt) / float(scale)
     out = np.empty((ds.shape[0], dt.shape[0]))
     rows = max(1, 32768 // max(dt.size, 1))  # blocks of <= 256 kB: a (k_s, k_t, d) temporary is ~7 MB
     for i in range(0, ds.shape[0], rows):  # each entry is reduced along d exactly as in one block
