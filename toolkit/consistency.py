@@ -235,8 +235,8 @@ def _greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], vec: NDArray[n
     chosen: list[int] = []
     order = np.lexsort((np.arange(vec.size), -np.round(vec, 12)))
     if _compiled() and 1 <= n_check * (n_check - 1) // 2 <= compiled.PAIRWISE_BLOCK:  # the same choice, compiled
-        return compiled.greedy(cand_s, cand_t, order, alive, dist_ok, *(tab if tab is not None else (None, None)),
-                               max_orientation, n_check)
+        tab_s, tab_t = tab if tab is not None else (None, None)
+        return compiled.greedy(cand_s, cand_t, order, alive, dist_ok, tab_s, tab_t, max_orientation, n_check)
     for a in order:
         if not alive[a]:
             continue
