@@ -152,12 +152,19 @@ class LandmarkDistanceRefiner:
         (as ``partial_fmap``), clipped to 1.
     pin_landmarks : bool
         Send every seed pair's source keypoint to its own target keypoint.
+    weld_cut : bool
+        When the source has more handles than the target (glued contacts), measure the source's
+        distances on the source with those handles cut (:func:`hiercorr.welds.cut_handles`;
+        a vertex on a cut band takes the field of the nearest kept vertex), as the partial
+        mode's matching does; not applied with a solver that needs the spectrum. False: the
+        fifth session's refiner.
     """
 
     name: ClassVar[str] = "partial_geodesic"
     geodesics: str = "heat"
     area_ratio: float = 0.0
     pin_landmarks: bool = True
+    weld_cut: bool = True
 
     def __post_init__(self) -> None:
         owner = f"refiner {self.name!r}"
@@ -169,6 +176,7 @@ class LandmarkDistanceRefiner:
             raise ConfigError(f"{owner}: geodesics must name a geodesic solver plugin: {exc}") from None
         check_float(owner, "area_ratio", self.area_ratio, low=0.0, high=1.0)
         check_bool(owner, "pin_landmarks", self.pin_landmarks)
+        check_bool(owner, "weld_cut", self.weld_cut)
 
     def refine(self, source: "PreparedShape", target: "PreparedShape",
                matches: "KeypointMatches") -> NDArray[np.int64]:
@@ -179,6 +187,7 @@ class LandmarkDistanceRefiner:
         RefinementError
             With no matched pair to seed from, or distances that are not finite.
         """
+        from hiercorr.welds import cut_handles, surface_genus
         from hiercorr.errors import FunctionalMapError
 
         pa, pb = landmark_vertices(source, target, matches)
@@ -192,9 +201,20 @@ class LandmarkDistanceRefiner:
                 return np.asarray(solver.distances(shape.mesh, sources, shape.spectrum), dtype=np.float64)
             return np.asarray(solver.distances(shape.mesh, sources), dtype=np.float64)
 
+        def source_fields(sources: NDArray[np.int64]) -> NDArray[np.float64]:
+            gb = surface_genus(target.mesh)
+            if spectral or not self.weld_cut or surface_genus(source.mesh) <= gb:
+                return fields(source, sources)
+            from scipy.spatial import cKDTree
+
+            cut = cut_handles(source.mesh, gb)
+            nearest = cKDTree(cut.mesh.vertices).query(source.mesh.vertices)[1]  # kept vertices: themselves
+            d = np.asarray(solver.distances(cut.mesh, nearest[sources]), dtype=np.float64)
+            return d[:, nearest]
+
         f = _area_ratio(source, target, self.area_ratio)
         with threadpool_limits(1):
-            da = fields(source, pa) * np.sqrt(f)
+            da = source_fields(pa) * np.sqrt(f)
             db = fields(target, pb)
             try:
                 out = landmark_distance_map(da, db)

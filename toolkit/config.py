@@ -159,6 +159,7 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_float(owner, "border_radius", out["border_radius"], low=0.0)
         check_float(owner, "min_trust", out["min_trust"], low=0.0, high=1.0)
         check_bool(owner, "rescale_descriptors", out["rescale_descriptors"])
+        check_bool(owner, "weld_cut", out["weld_cut"])
         from .partial_scale import AREA_RATIO_SOURCES
 
         if out["area_ratio"] not in AREA_RATIO_SOURCES:

@@ -370,7 +370,7 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
 PARTIAL_DEFAULTS: dict[str, object] = {
     "enabled": False, "sharpness": 3.0, "tolerance": 0.03, "grow": True,
     "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "border_radius": 0.05, "min_trust": 0.5,
-    "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic",
+    "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic", "weld_cut": True,
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
 ``sharpness`` of the consistency game per median keypoint distance (3: a left/right-mixed
@@ -389,7 +389,10 @@ units, the source then expressed in the target's units; ``"none"``, the third se
 ``rescale_descriptors``, recompute the source's HKS / WKS at the target's times / energies
 carried to the source (:func:`hiercorr.partial_scale.in_target_units`); ``refiner``, the
 refiner plugin that replaces the default ``fmap`` in partial mode when the source is found to
-be a part (an area ratio below 1; ``""`` keeps ``[refine]``);
+be a part (an area ratio below 1; ``""`` keeps ``[refine]``); ``weld_cut``, cut the source's
+handles that the target lacks (glued contacts, :mod:`hiercorr.welds`) before its keypoint
+distances and tree are used (false: the fifth session's mode; docs/paper-reading.md, "Issue 15,
+sixth session");
 docs/paper-reading.md, "Issue 15, partial shapes (fourth session)", has the measurements."""
 
 

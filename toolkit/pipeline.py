@@ -120,7 +120,10 @@ class Pipeline:
         part = self.config["partial"]
         if not (part["enabled"] and part["refiner"] and self.config["refine"]["use"] == "fmap"):
             return None
-        return self.registry.create(PLUGIN_STAGES["refine"], part["refiner"], {})
+        refiner = self.registry.create(PLUGIN_STAGES["refine"], part["refiner"], {})
+        if not part["weld_cut"] and getattr(refiner, "weld_cut", False):  # the refiner follows [partial] weld_cut
+            refiner = dataclasses.replace(refiner, weld_cut=False)
+        return refiner
 
     def plugin(self, stage: str) -> Any:
         """The plugin instance that runs ``stage`` (e.g. ``"keypoints"``)."""
@@ -341,7 +344,11 @@ class Pipeline:
         with _timed(timings, "prepare_target"):
             b = self.prepare(target)
         ratio = 1.0
+        weld_warnings: list[str] = []
         if self.config["partial"]["enabled"]:  # issue 15: a part in the whole's units (hiercorr.partial_scale)
+            if self.config["partial"]["weld_cut"]:  # issue 15: handles the target lacks cut (hiercorr.welds)
+                with _timed(timings, "weld_cut"):
+                    a, weld_warnings = self._cut_welds(a, b)
             a, ratio = self._in_target_units(a, b)
         with _timed(timings, "matching"):
             found = self._plugins["matching"].match(a, b, self._plugins["solver"])
@@ -357,7 +364,7 @@ class Pipeline:
         warnings = [f"source: {w}" for w in a.warnings] + [f"target: {w}" for w in b.warnings]
         for w in warnings:  # the matcher logged its own as they happened
             log.warning("%s", w)
-        warnings += list(found.warnings)
+        warnings += list(found.warnings) + weld_warnings
         with _timed(timings, "refine"):  # seeded by the pairs kept (after the partial filter)
             dense = self._refine(a, b, found if pairs is found.pairs else dataclasses.replace(found, pairs=pairs),
                                  part=ratio < 1.0)
@@ -394,6 +401,23 @@ class Pipeline:
                 cost[n] = float(cdist(a.point_descriptors.values[s:s + 1], b.point_descriptors.values[t:t + 1])[0, 0])
         out = Correspondences(pm.pairs[:, 0], pm.pairs[:, 1], level, cost)
         return out, pm.unmatched, pm.reasons
+
+    def _cut_welds(self, a: PreparedShape, b: PreparedShape) -> tuple[PreparedShape, list[str]]:
+        """Issue 15: the source's keypoint distances and tree with the handles the target lacks cut
+        (:func:`hiercorr.welds.cut_prepared`), and a warning saying so."""
+        from .welds import cut_prepared
+
+        solver = self._plugins["geodesics"]
+        if getattr(solver, "uses_spectrum", False):
+            return a, [f"weld cut skipped: the geodesic solver {self.config['geodesics']['use']!r} needs the "
+                       "spectrum, which the cut mesh does not have"]
+        tree = self.config["tree"]
+        cut_a, cut = cut_prepared(a, b, solver, self._plugins["clustering"],
+                                  leaf_area=tree["leaf_area"], max_depth=tree["max_depth"])
+        if cut is None:
+            return a, []
+        return cut_a, [f"source: {len(cut.loops)} handles the target lacks were cut before matching "  # type: ignore[return-value]
+                       f"(genus {cut.genus_before} -> {cut.genus_after}; glued contacts)"]
 
     def _in_target_units(self, a: PreparedShape, b: PreparedShape) -> tuple[PreparedShape, float]:
         """The source expressed in the target's units (:func:`hiercorr.partial_scale.in_target_units`),
