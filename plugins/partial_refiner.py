@@ -187,8 +187,8 @@ class LandmarkDistanceRefiner:
         RefinementError
             With no matched pair to seed from, or distances that are not finite.
         """
-        from hiercorr.welds import cut_handles, surface_genus
         from hiercorr.errors import FunctionalMapError
+        from hiercorr.welds import cut_handles, surface_genus
 
         pa, pb = landmark_vertices(source, target, matches)
         if pa.size == 0:

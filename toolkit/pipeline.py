@@ -416,7 +416,7 @@ class Pipeline:
                                   leaf_area=tree["leaf_area"], max_depth=tree["max_depth"])
         if cut is None:
             return a, []
-        return cut_a, [f"source: {len(cut.loops)} handles the target lacks were cut before matching "  # type: ignore[return-value]
+        return cut_a, [f"source: {len(cut.loops)} handles the target lacks were cut before matching "
                        f"(genus {cut.genus_before} -> {cut.genus_after}; glued contacts)"]
 
     def _in_target_units(self, a: PreparedShape, b: PreparedShape) -> tuple[PreparedShape, float]:

@@ -17,12 +17,15 @@ it is cut, shortest first, until the source's genus is down to the target's:
    keeps the largest component and repeats while the genus is above the requested one.
 
 Pure functions on arrays; no eigensolve. Used by the partial mode (``[partial] weld_cut``).
+What it cannot see: a contact glued next to an existing junction (thighs merged from the
+crotch down) shortens paths without adding a handle, so genus alone does not reveal it.
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -33,9 +36,19 @@ from ._arrays import readonly, set_frozen
 from .errors import InvalidMeshError
 from .mesh import Mesh
 
-__all__ = ["WeldCut", "surface_genus", "handle_loops", "cut_handles"]
+if TYPE_CHECKING:
+    from .prepared import PreparedShape
+    from .protocols import Clusterer, GeodesicSolver
+
+__all__ = ["N_BASES", "WeldCut", "surface_genus", "handle_loops", "cut_handles", "cut_distances", "cut_prepared"]
 
 log = logging.getLogger(__name__)
+
+N_BASES = 16
+"""Base points whose tree-cotree cycles are compared for the shortest handle loop. Not fitted:
+measured on the 10 TOPKIDS kids that have handles (docs/paper-reading.md, "Issue 15, sixth
+session"), 16 and 32 are level (matcher + filter mean 0.091, 0.097; 32 finds shorter loops and
+costs twice the time), 4 misses the thin necks of the kid with 8 handles (0.124)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,8 +117,13 @@ def surface_genus(mesh: Mesh) -> int:
     Returns
     -------
     int
-        ``(2 - V + E - F - b) / 2`` rounded down and clipped at 0 (``b`` boundary loops; a
-        non-manifold mesh can give a half-integer).
+        ``(2 - V + E - F - b) / 2`` rounded down and clipped at 0 (``b`` boundary loops).
+
+    Notes
+    -----
+    Meant for edge-manifold meshes without pinch vertices, as the pipeline's working meshes are
+    after repair: on a raw mesh, two boundary loops that touch at a vertex count as one, which
+    reads as a handle (single-view TOSCA parts do this before repair, not after).
     """
     edges, face_edges = _edges(mesh.faces, mesh.n_vertices)
     _, n_loops = _boundary_loops(edges, face_edges, mesh.n_vertices)
@@ -219,7 +237,7 @@ def _largest_component(vertices: NDArray[np.float64], faces: NDArray[np.int64]) 
     return Mesh(vertices[keep], remap[fk]), keep
 
 
-def cut_handles(mesh: Mesh, genus: int, *, n_bases: int = 16, max_cuts: int = 32) -> WeldCut:
+def cut_handles(mesh: Mesh, genus: int, *, n_bases: int = N_BASES, max_cuts: int = 32) -> WeldCut:
     """Cut the shortest handle loops until the genus is at most ``genus``.
 
     Parameters
@@ -266,8 +284,8 @@ def cut_handles(mesh: Mesh, genus: int, *, n_bases: int = 16, max_cuts: int = 32
                    genus_before=g0, genus_after=g)
 
 
-def cut_distances(mesh: Mesh, vertices: NDArray[np.int64], genus: int, solver: object, *,
-                  n_bases: int = 16) -> tuple[NDArray[np.float64], WeldCut]:
+def cut_distances(mesh: Mesh, vertices: NDArray[np.int64], genus: int, solver: "GeodesicSolver", *,
+                  n_bases: int = N_BASES) -> tuple[NDArray[np.float64], WeldCut]:
     """Distances between ``vertices`` on ``mesh`` with its handles above ``genus`` cut.
 
     Parameters
@@ -300,7 +318,7 @@ def cut_distances(mesh: Mesh, vertices: NDArray[np.int64], genus: int, solver: o
     lost = kv < 0
     if lost.any():
         kv[lost] = cKDTree(cut.mesh.vertices).query(mesh.vertices[v[lost]])[1]
-    d = np.asarray(solver.distances(cut.mesh, kv), dtype=np.float64)[:, kv]  # type: ignore[attr-defined]
+    d = np.asarray(solver.distances(cut.mesh, kv), dtype=np.float64)[:, kv]
     d = 0.5 * (d + d.T)
     np.fill_diagonal(d, 0.0)
     if not np.all(np.isfinite(d)):
@@ -308,8 +326,9 @@ def cut_distances(mesh: Mesh, vertices: NDArray[np.int64], genus: int, solver: o
     return d, cut
 
 
-def cut_prepared(source: object, target: object, solver: object, clustering: object, *,
-                 leaf_area: float, max_depth: int, n_bases: int = 16) -> tuple[object, WeldCut | None]:
+def cut_prepared(source: "PreparedShape", target: "PreparedShape", solver: "GeodesicSolver",
+                 clustering: "Clusterer", *, leaf_area: float, max_depth: int,
+                 n_bases: int = N_BASES) -> tuple["PreparedShape", WeldCut | None]:
     """The source with keypoint distances and tree from its welds cut, when it has more handles
     than the target (else the source itself and None).
 
@@ -336,12 +355,12 @@ def cut_prepared(source: object, target: object, solver: object, clustering: obj
     from .decomposition import build_tree
 
     a, b = source, target
-    ga, gb = surface_genus(a.mesh), surface_genus(b.mesh)  # type: ignore[attr-defined]
+    ga, gb = surface_genus(a.mesh), surface_genus(b.mesh)
     if ga <= gb:
         return a, None
-    dist, cut = cut_distances(a.mesh, a.keypoints.indices, gb, solver, n_bases=n_bases)  # type: ignore[attr-defined]
-    tree = build_tree(a.mesh, a.keypoints.indices, dist, a.region_descriptors.values, clustering,  # type: ignore[attr-defined]
+    dist, cut = cut_distances(a.mesh, a.keypoints.indices, gb, solver, n_bases=n_bases)
+    tree = build_tree(a.mesh, a.keypoints.indices, dist, a.region_descriptors.values, clustering,
                       leaf_area=leaf_area, max_depth=max_depth)
     log.info("weld cut: source genus %d -> %d (target %d), %d loops of length %s", ga, cut.genus_after, gb,
              len(cut.loops), np.array2string(cut.lengths, precision=3))
-    return dataclasses.replace(a, geodesics=dist, tree=tree), cut  # type: ignore[type-var]
+    return dataclasses.replace(a, geodesics=dist, tree=tree), cut
