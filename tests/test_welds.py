@@ -105,3 +105,16 @@ def test_weld_cut_config() -> None:
     with pytest.raises(ConfigError, match="weld_cut"):
         Pipeline({"partial": {"enabled": True, "weld_cut": "yes"}})
     assert Pipeline({"partial": {"enabled": True}}).config["partial"]["weld_cut"] is True
+
+
+def test_partial_mode_cuts_and_reports() -> None:
+    null, glued = _wolf_topology(3)
+    small = {"keypoints": {"n_points": 40}, "preprocess": {"target_vertices": 3000}}
+    plain = Pipeline(small)
+    a, b = plain.prepare(glued), plain.prepare(null)
+    on = Pipeline({**small, "partial": {"enabled": True}}).match(a, b)
+    assert any("handles the target lacks were cut" in w for w in on.warnings)
+    off = Pipeline({**small, "partial": {"enabled": True, "weld_cut": False}}).match(a, b)
+    assert not any("handles" in w for w in off.warnings)
+    back = Pipeline({**small, "partial": {"enabled": True}}).match(b, a)  # the source has no extra handle
+    assert not any("handles" in w for w in back.warnings)

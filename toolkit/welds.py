@@ -249,7 +249,7 @@ def cut_handles(mesh: Mesh, genus: int, *, n_bases: int = N_BASES, max_cuts: int
     n_bases : int
         Base points (farthest-point samples) whose tree-cotree cycles are compared.
     max_cuts : int
-        Most loops cut.
+        Most loops cut; cutting also stops when a cut does not lower the genus.
 
     Returns
     -------
@@ -278,8 +278,11 @@ def cut_handles(mesh: Mesh, genus: int, *, n_bases: int = N_BASES, max_cuts: int
         current, keep = _largest_component(current.vertices, faces)
         to_input = to_input[keep]
         lengths.append(best[0])
-        g = surface_genus(current)
+        g_before, g = g, surface_genus(current)
         log.info("weld cut %d: loop of %d vertices, length %.4f; genus now %d", len(loops), best[1].size, best[0], g)
+        if g >= g_before:  # the band left the genus as it was (e.g. a pinch vertex): stop cutting
+            log.warning("weld cut: a cut left the genus at %d; stopped after %d cuts", g, len(loops))
+            break
     return WeldCut(mesh=current, to_input=to_input, loops=tuple(loops), lengths=np.asarray(lengths),
                    genus_before=g0, genus_after=g)
 
