@@ -153,11 +153,10 @@ class LandmarkDistanceRefiner:
     pin_landmarks : bool
         Send every seed pair's source keypoint to its own target keypoint.
     weld_cut : bool
-        When the source has more handles than the target (glued contacts), measure the source's
-        distances on the source with those handles cut (:func:`hiercorr.welds.cut_handles`;
-        a vertex on a cut band takes the field of the nearest kept vertex), as the partial
-        mode's matching does; not applied with a solver that needs the spectrum. False: the
-        fifth session's refiner.
+        When one shape has more handles than the other (glued contacts), measure its distances
+        with those handles cut (:func:`hiercorr.welds.cut_handles`; a vertex on a cut band takes
+        the field of the nearest kept vertex), as the partial mode's matching does; not applied
+        with a solver that needs the spectrum. False: the fifth session's refiner.
     """
 
     name: ClassVar[str] = "partial_geodesic"
@@ -201,21 +200,21 @@ class LandmarkDistanceRefiner:
                 return np.asarray(solver.distances(shape.mesh, sources, shape.spectrum), dtype=np.float64)
             return np.asarray(solver.distances(shape.mesh, sources), dtype=np.float64)
 
-        def source_fields(sources: NDArray[np.int64]) -> NDArray[np.float64]:
-            gb = surface_genus(target.mesh)
-            if spectral or not self.weld_cut or surface_genus(source.mesh) <= gb:
-                return fields(source, sources)
+        def cut_fields(shape: "PreparedShape", other: "PreparedShape", sources: NDArray[np.int64]) -> NDArray[np.float64]:
+            genus = surface_genus(other.mesh)
+            if spectral or not self.weld_cut or surface_genus(shape.mesh) <= genus:
+                return fields(shape, sources)
             from scipy.spatial import cKDTree
 
-            cut = cut_handles(source.mesh, gb)
-            nearest = cKDTree(cut.mesh.vertices).query(source.mesh.vertices)[1]  # kept vertices: themselves
+            cut = cut_handles(shape.mesh, genus)
+            nearest = cKDTree(cut.mesh.vertices).query(shape.mesh.vertices)[1]  # kept vertices: themselves
             d = np.asarray(solver.distances(cut.mesh, nearest[sources]), dtype=np.float64)
             return d[:, nearest]
 
         f = _area_ratio(source, target, self.area_ratio)
         with threadpool_limits(1):
-            da = source_fields(pa) * np.sqrt(f)
-            db = fields(target, pb)
+            da = cut_fields(source, target, pa) * np.sqrt(f)
+            db = cut_fields(target, source, pb)
             try:
                 out = landmark_distance_map(da, db)
             except FunctionalMapError as exc:

@@ -113,8 +113,9 @@ def test_partial_mode_cuts_and_reports() -> None:
     plain = Pipeline(small)
     a, b = plain.prepare(glued), plain.prepare(null)
     on = Pipeline({**small, "partial": {"enabled": True}}).match(a, b)
-    assert any("handles the target lacks were cut" in w for w in on.warnings)
+    assert any(w.startswith("source: 4 handles the other shape lacks were cut") for w in on.warnings)
     off = Pipeline({**small, "partial": {"enabled": True, "weld_cut": False}}).match(a, b)
     assert not any("handles" in w for w in off.warnings)
-    back = Pipeline({**small, "partial": {"enabled": True}}).match(b, a)  # the source has no extra handle
-    assert not any("handles" in w for w in back.warnings)
+    back = Pipeline({**small, "partial": {"enabled": True}}).match(b, a)  # the glued shape as the target
+    assert any(w.startswith("target: 4 handles the other shape lacks were cut") for w in back.warnings)
+    assert not any(w.startswith("source: 4 handles") for w in back.warnings)

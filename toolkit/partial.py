@@ -389,8 +389,8 @@ units, the source then expressed in the target's units; ``"none"``, the third se
 ``rescale_descriptors``, recompute the source's HKS / WKS at the target's times / energies
 carried to the source (:func:`hiercorr.partial_scale.in_target_units`); ``refiner``, the
 refiner plugin that replaces the default ``fmap`` in partial mode when the source is found to
-be a part (an area ratio below 1; ``""`` keeps ``[refine]``); ``weld_cut``, cut the source's
-handles that the target lacks (glued contacts, :mod:`hiercorr.welds`) before its keypoint
+be a part (an area ratio below 1; ``""`` keeps ``[refine]``); ``weld_cut``, cut the handles that
+one shape has and the other lacks (glued contacts, :mod:`hiercorr.welds`) before its keypoint
 distances and tree are used (false: the fifth session's mode; docs/paper-reading.md, "Issue 15,
 sixth session");
 docs/paper-reading.md, "Issue 15, partial shapes (fourth session)", has the measurements."""

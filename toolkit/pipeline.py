@@ -346,9 +346,9 @@ class Pipeline:
         ratio = 1.0
         weld_warnings: list[str] = []
         if self.config["partial"]["enabled"]:  # issue 15: a part in the whole's units (hiercorr.partial_scale)
-            if self.config["partial"]["weld_cut"]:  # issue 15: handles the target lacks cut (hiercorr.welds)
+            if self.config["partial"]["weld_cut"]:  # issue 15: handles the other shape lacks cut (hiercorr.welds)
                 with _timed(timings, "weld_cut"):
-                    a, weld_warnings = self._cut_welds(a, b)
+                    a, b, weld_warnings = self._cut_welds(a, b)
             a, ratio = self._in_target_units(a, b)
         with _timed(timings, "matching"):
             found = self._plugins["matching"].match(a, b, self._plugins["solver"])
@@ -402,22 +402,25 @@ class Pipeline:
         out = Correspondences(pm.pairs[:, 0], pm.pairs[:, 1], level, cost)
         return out, pm.unmatched, pm.reasons
 
-    def _cut_welds(self, a: PreparedShape, b: PreparedShape) -> tuple[PreparedShape, list[str]]:
-        """Issue 15: the source's keypoint distances and tree with the handles the target lacks cut
-        (:func:`hiercorr.welds.cut_prepared`), and a warning saying so."""
+    def _cut_welds(self, a: PreparedShape, b: PreparedShape) -> tuple[PreparedShape, PreparedShape, list[str]]:
+        """Issue 15: each shape's keypoint distances and tree with the handles the other lacks cut
+        (:func:`hiercorr.welds.cut_prepared`; at most one of the two has more), and a warning."""
         from .welds import cut_prepared
 
         solver = self._plugins["geodesics"]
         if getattr(solver, "uses_spectrum", False):
-            return a, [f"weld cut skipped: the geodesic solver {self.config['geodesics']['use']!r} needs the "
-                       "spectrum, which the cut mesh does not have"]
+            return a, b, [f"weld cut skipped: the geodesic solver {self.config['geodesics']['use']!r} needs the "
+                          "spectrum, which the cut mesh does not have"]
         tree = self.config["tree"]
-        cut_a, cut = cut_prepared(a, b, solver, self._plugins["clustering"],
-                                  leaf_area=tree["leaf_area"], max_depth=tree["max_depth"])
-        if cut is None:
-            return a, []
-        return cut_a, [f"source: {len(cut.loops)} handles the target lacks were cut before matching "
-                       f"(genus {cut.genus_before} -> {cut.genus_after}; glued contacts)"]
+        out, notes = [], []
+        for role, shape, other in (("source", a, b), ("target", b, a)):
+            cut_shape, cut = cut_prepared(shape, other, solver, self._plugins["clustering"],
+                                          leaf_area=tree["leaf_area"], max_depth=tree["max_depth"])
+            out.append(cut_shape)
+            if cut is not None:
+                notes.append(f"{role}: {len(cut.loops)} handles the other shape lacks were cut before matching "
+                             f"(genus {cut.genus_before} -> {cut.genus_after}; glued contacts)")
+        return out[0], out[1], notes
 
     def _in_target_units(self, a: PreparedShape, b: PreparedShape) -> tuple[PreparedShape, float]:
         """The source expressed in the target's units (:func:`hiercorr.partial_scale.in_target_units`),
