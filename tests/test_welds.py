@@ -119,3 +119,11 @@ def test_partial_mode_cuts_and_reports() -> None:
     back = Pipeline({**small, "partial": {"enabled": True}}).match(b, a)  # the glued shape as the target
     assert any(w.startswith("target: 4 handles the other shape lacks were cut") for w in back.warnings)
     assert not any(w.startswith("source: 4 handles") for w in back.warnings)
+
+
+def test_spectral_distances_skip_the_cut_with_a_warning() -> None:
+    null, glued = _wolf_topology(3)
+    cfg = {"keypoints": {"n_points": 40}, "preprocess": {"target_vertices": 3000},
+           "geodesics": {"use": "spectral"}, "partial": {"enabled": True}}
+    result = Pipeline(cfg).match(glued, null)
+    assert any(w.startswith("weld cut skipped") for w in result.warnings)

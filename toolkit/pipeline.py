@@ -405,9 +405,11 @@ class Pipeline:
     def _cut_welds(self, a: PreparedShape, b: PreparedShape) -> tuple[PreparedShape, PreparedShape, list[str]]:
         """Issue 15: each shape's keypoint distances and tree with the handles the other lacks cut
         (:func:`hiercorr.welds.cut_prepared`; at most one of the two has more), and a warning."""
-        from .welds import cut_prepared
+        from .welds import cut_prepared, surface_genus
 
         solver = self._plugins["geodesics"]
+        if surface_genus(a.mesh) == surface_genus(b.mesh):
+            return a, b, []
         if getattr(solver, "uses_spectrum", False):
             return a, b, [f"weld cut skipped: the geodesic solver {self.config['geodesics']['use']!r} needs the "
                           "spectrum, which the cut mesh does not have"]
