@@ -152,12 +152,18 @@ class LandmarkDistanceRefiner:
         (as ``partial_fmap``), clipped to 1.
     pin_landmarks : bool
         Send every seed pair's source keypoint to its own target keypoint.
+    weld_cut : bool
+        When one shape has more handles than the other (glued contacts), measure its distances
+        with those handles cut (:func:`hiercorr.welds.cut_handles`; a vertex on a cut band takes
+        the field of the nearest kept vertex), as the partial mode's matching does; not applied
+        with a solver that needs the spectrum. False: the fifth session's refiner.
     """
 
     name: ClassVar[str] = "partial_geodesic"
     geodesics: str = "heat"
     area_ratio: float = 0.0
     pin_landmarks: bool = True
+    weld_cut: bool = True
 
     def __post_init__(self) -> None:
         owner = f"refiner {self.name!r}"
@@ -169,6 +175,7 @@ class LandmarkDistanceRefiner:
             raise ConfigError(f"{owner}: geodesics must name a geodesic solver plugin: {exc}") from None
         check_float(owner, "area_ratio", self.area_ratio, low=0.0, high=1.0)
         check_bool(owner, "pin_landmarks", self.pin_landmarks)
+        check_bool(owner, "weld_cut", self.weld_cut)
 
     def refine(self, source: "PreparedShape", target: "PreparedShape",
                matches: "KeypointMatches") -> NDArray[np.int64]:
@@ -180,6 +187,7 @@ class LandmarkDistanceRefiner:
             With no matched pair to seed from, or distances that are not finite.
         """
         from hiercorr.errors import FunctionalMapError
+        from hiercorr.welds import cut_handles, surface_genus
 
         pa, pb = landmark_vertices(source, target, matches)
         if pa.size == 0:
@@ -192,10 +200,21 @@ class LandmarkDistanceRefiner:
                 return np.asarray(solver.distances(shape.mesh, sources, shape.refine_spectrum), dtype=np.float64)
             return np.asarray(solver.distances(shape.mesh, sources), dtype=np.float64)
 
+        def cut_fields(shape: "PreparedShape", other: "PreparedShape", sources: NDArray[np.int64]) -> NDArray[np.float64]:
+            genus = surface_genus(other.mesh)
+            if spectral or not self.weld_cut or surface_genus(shape.mesh) <= genus:
+                return fields(shape, sources)
+            from scipy.spatial import cKDTree
+
+            cut = cut_handles(shape.mesh, genus)
+            nearest = cKDTree(cut.mesh.vertices).query(shape.mesh.vertices)[1]  # kept vertices: themselves
+            d = np.asarray(solver.distances(cut.mesh, nearest[sources]), dtype=np.float64)
+            return d[:, nearest]
+
         f = _area_ratio(source, target, self.area_ratio)
         with threadpool_limits(1):
-            da = fields(source, pa) * np.sqrt(f)
-            db = fields(target, pb)
+            da = cut_fields(source, target, pa) * np.sqrt(f)
+            db = cut_fields(target, source, pb)
             try:
                 out = landmark_distance_map(da, db)
             except FunctionalMapError as exc:

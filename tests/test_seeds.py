@@ -93,3 +93,27 @@ def test_the_refiner_snaps_within_its_radius_to_a_closer_wks():
 def test_snap_radius_is_validated():
     with pytest.raises(ConfigError, match="snap_radius"):
         make_registry().create("refiner", "fmap", {"snap_radius": -0.01})
+
+
+def test_the_refiner_keeps_the_start_with_the_smaller_defect(monkeypatch):
+    """Two starts: a snapped start made useless (every target on one vertex) loses to the
+    matcher's targets, and the result is the one-start refiner's to the bit; when the matcher's
+    targets are the useless ones and the snapped ones exact, the snapped start wins."""
+    from hiercorr.conformance import _seed
+    from hiercorr.plugins.refiners import FunctionalMapRefiner, landmark_vertices
+
+    source, target, truth = refiner_fixture()
+    good = _seed(source, target, truth, len(source.keypoints), wrong=False, seed=0)
+    one_start = FunctionalMapRefiner(snap_radius=0.0).refine(source, target, good)
+    pa, pb = landmark_vertices(source, target, good)
+    monkeypatch.setattr(FunctionalMapRefiner, "_snapped", lambda self, s, t, a, b: np.full_like(b, b[0]))
+    assert np.array_equal(FunctionalMapRefiner().refine(source, target, good), one_start)
+
+    import hiercorr.plugins.refiners as refiners
+
+    monkeypatch.setattr(refiners, "landmark_vertices", lambda s, t, m: (pa, np.full_like(pb, pb[0])))
+    monkeypatch.setattr(FunctionalMapRefiner, "_snapped", lambda self, s, t, a, b: pb)
+    both = FunctionalMapRefiner().refine(source, target, good)
+    xb = target.mesh.vertices
+    err = float(np.linalg.norm(xb[both] - xb[truth], axis=1).mean())
+    assert err < 0.05
