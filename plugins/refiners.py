@@ -6,10 +6,12 @@ centred at each landmark, in the spectral basis, plus Laplacian commutativity), 
 by ZoomOut on evenly spread samples of both shapes; when part of that map reverses the
 surface's orientation (a region sent onto its mirror twin), ZoomOut restarts from the part that
 keeps it and from the part that reverses it (a clean whole-shape mirror is the symmetric
-ambiguity; a map half on each side is the error); the point-to-point map is then read for every
-working-mesh vertex of the source and sharpened by ZoomOut steps on that dense map. Its
-constants and the experiments that chose them: docs/paper-reading.md, "Issue 12" (and its
-third and fourth sessions).
+ambiguity; a map half on each side is the error). All this runs from two starts, the matcher's
+target keypoints and the same targets snapped to the nearby vertex of nearest WKS
+(:mod:`hiercorr.seeds`), and the start whose map has the smaller defect is kept; its
+point-to-point map is then read for every working-mesh vertex of the source and sharpened by
+ZoomOut steps on that dense map. Its constants and the experiments that chose them:
+docs/paper-reading.md, "Issue 12" (and its third to sixth sessions).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
-from hiercorr.errors import ConfigError, RefinementError
+from hiercorr.errors import ConfigError, DescriptorInputError, RefinementError
 from hiercorr.fmap import (
     candidate_lists,
     fit_functional_map,
@@ -391,13 +393,18 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         descriptors' eigenpairs, Aubry et al.'s 100 energies and width 6)."""
         if self.snap_radius == 0:
             return pb
+
         def wks(shape: "PreparedShape") -> Callable[[NDArray[np.int64]], NDArray[np.float64]]:
             spec = shape.descriptor_spectrum
             lam, phi = spec.eigenvalues[1:], spec.eigenvectors[:, 1:]
             energies, sigma = wks_energies(lam, 100, 6.0)
             return lambda rows: wave_kernel_signature(lam, phi[rows], energies, sigma)
 
-        return snap_targets(wks(source)(pa), wks(target), target.mesh.vertices, pb, self.snap_radius)
+        try:
+            return snap_targets(wks(source)(pa), wks(target), target.mesh.vertices, pb, self.snap_radius)
+        except DescriptorInputError as err:  # a spectrum too narrow for the WKS energies: one start
+            log.info("fmap refiner: no seed snapping (%s)", err)
+            return pb
 
     def _initial_map(self, pa: NDArray[np.int64], pb: NDArray[np.int64], lam_a: NDArray[np.float64],
                      lam_b: NDArray[np.float64], phi_a: NDArray[np.float64], phi_b: NDArray[np.float64],
