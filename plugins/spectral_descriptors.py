@@ -6,14 +6,8 @@ and calls them.
 
 All three assume the spectrum of a working mesh scaled to unit area (as the pipeline makes
 it): HKS and WKS choose their times and energies from the eigenvalues, so they adapt to any
-scale; SI-HKS samples fixed times whose default window is placed for unit area.
-
-References
-----------
-Sun, Ovsjanikov, Guibas 2009, "A concise and provably informative multi-scale signature based
-on heat diffusion" (HKS). Aubry, Schlickewei, Cremers 2011, "The wave kernel signature: a
-quantum mechanical approach to shape analysis" (WKS). Bronstein, Kokkinos 2010,
-"Scale-invariant heat kernel signatures for non-rigid shape recognition" (SI-HKS).
+scale; SI-HKS samples fixed times whose default window is placed for unit area. The references
+are in :mod:`hiercorr.signatures`.
 """
 
 from __future__ import annotations
