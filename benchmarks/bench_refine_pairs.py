@@ -3,11 +3,15 @@
 The torus of ``bench_refine.py`` never needs an orientation restart; real pairs do. For each
 named pair of a manifest, the shapes are prepared (or read from ``--cache``) and matched once;
 then the refiners below refine the same matches, each twice in alternation, and the smaller
-time is kept. One BLAS thread (the refiner sets it). Ratios are to the fifth, fourth and second
-sessions' refiners timed in the same process:
+time is kept. One BLAS thread (the refiner sets it). Ratios are to the sixth, fifth, fourth and
+second sessions' refiners timed in the same process:
 
-- ``default``: today's refiner (a second start from snapped seed targets; polish steps at
-  k = 120, 160 on the 160-eigenpair basis);
+- ``default``: today's refiner (a second start from snapped seed targets, the two starts on two
+  threads; polish steps at k = 120, 160 on the 160-eigenpair basis);
+- ``1 thread``: the same on one thread (``threads = 1``), the same map to the bit;
+- ``sixth``: one thread with the sixth session's nearest-row search (the squared norms
+  subtracted after the matrix product: :func:`sixth_nearest_rows`; the consensus is today's
+  stacked solve); the same maps;
 - ``fifth``: the fifth session's (no seed snapping: one start);
 - ``fourth``: the fourth session's (k_init = 15, polish steps at k = 90, 100);
 - ``third``: the third session's (no mirror restarts, every restart grown to ``k_final``, no
@@ -22,19 +26,53 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
+import hiercorr.fmap
+import hiercorr.plugins.refiners
 from hiercorr import Pipeline
 from hiercorr.bench.manifest import load_manifest
 from hiercorr.plugins.refiners import FunctionalMapRefiner
 
 REFINERS = {
     "default": FunctionalMapRefiner(),
+    "1 thread": FunctionalMapRefiner(threads=1),
+    "sixth": FunctionalMapRefiner(threads=1),
     "fifth": FunctionalMapRefiner(snap_radius=0.0),
     "fourth": FunctionalMapRefiner(k_init=15, polish_k=(90, 100), snap_radius=0.0),
     "third": FunctionalMapRefiner(k_init=15, mirror_restarts=False, restart_judge_k=0, polish_k=(), snap_radius=0.0),
     "second": FunctionalMapRefiner(k_init=15, orientation_rounds=0, n_cells=4, snap_radius=0.0),
 }
+RATIOS = ("1 thread", "sixth", "fifth", "second")
+
+
+def sixth_nearest_rows(query: NDArray[Any], base: NDArray[Any]) -> NDArray[np.int64]:
+    """The sixth session's :func:`hiercorr.fmap.nearest_rows`: ``|b|^2 - 2 q.b`` per block of
+    1024 queries, the squared norms subtracted after the float32 product."""
+    q = np.asarray(query, dtype=np.float32)
+    b = np.asarray(base, dtype=np.float32)
+    bb = np.einsum("ij,ij->i", b, b)
+    out = np.empty(q.shape[0], dtype=np.int64)
+    for s in range(0, q.shape[0], 1024):
+        out[s:s + 1024] = np.argmin(bb[None, :] - 2.0 * (q[s:s + 1024] @ b.T), axis=1)
+    return out
+
+
+@contextmanager
+def nearest_rows_as(search: Callable[[NDArray[Any], NDArray[Any]], NDArray[np.int64]]) -> Iterator[None]:
+    """Run the refiners with another nearest-row search (in :mod:`hiercorr.fmap` and the refiner)."""
+    saved = hiercorr.fmap.nearest_rows
+    hiercorr.fmap.nearest_rows = hiercorr.plugins.refiners.nearest_rows = search  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        hiercorr.fmap.nearest_rows = hiercorr.plugins.refiners.nearest_rows = saved  # type: ignore[assignment]
 
 
 def main() -> None:
@@ -46,8 +84,8 @@ def main() -> None:
     pipe = Pipeline({"refine": "none"}, cache_dir=args.cache)
     pairs = {p.source.name: p for p in load_manifest(args.manifest).pairs}
     print("| pair | working vertices | " + " | ".join(f"{k} s" for k in REFINERS)
-          + " | default / fifth | default / fourth | default / second |")
-    print("|---" * (len(REFINERS) + 5) + "|")
+          + "".join(f" | default / {k}" for k in RATIOS) + " |")
+    print("|---" * (len(REFINERS) + len(RATIOS) + 2) + "|")
     for name in args.pairs:
         pair = pairs[name]
         a, b = pipe.prepare(str(pair.source.mesh)), pipe.prepare(str(pair.target.mesh))
@@ -56,13 +94,13 @@ def main() -> None:
         best: dict[str, float] = {}
         for _ in range(2):
             for label, ref in REFINERS.items():
-                t0 = time.perf_counter()
-                ref.refine(a, b, found)
-                best[label] = min(best.get(label, float("inf")), time.perf_counter() - t0)
+                with nearest_rows_as(sixth_nearest_rows if label == "sixth" else hiercorr.fmap.nearest_rows):
+                    t0 = time.perf_counter()
+                    ref.refine(a, b, found)
+                    best[label] = min(best.get(label, float("inf")), time.perf_counter() - t0)
         cells = " | ".join(f"{best[k]:.2f}" for k in REFINERS)
-        print(f"| {name} | {a.mesh.n_vertices} | {cells} | {best['default'] / best['fifth']:.2f} | "
-              f"{best['default'] / best['fourth']:.2f} | "
-              f"{best['default'] / best['second']:.2f} |", flush=True)
+        ratios = " | ".join(f"{best['default'] / best[k]:.2f}" for k in RATIOS)
+        print(f"| {name} | {a.mesh.n_vertices} | {cells} | {ratios} |", flush=True)
 
 
 if __name__ == "__main__":

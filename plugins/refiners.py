@@ -17,7 +17,9 @@ docs/paper-reading.md, "Issue 12" (and its third to sixth sessions).
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
@@ -215,6 +217,11 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         target keypoints sit 0.05-0.08 from the true images, and a fit to them can put whole
         regions on the wrong side. 0 turns it off (the fifth session's refiner). 0.03 and the
         two-start rule: docs/paper-reading.md, "Issue 12, sixth session".
+    threads : int
+        Threads for the two starts (at most the machine's cores), each with one BLAS thread; the
+        map is the same to the bit for any value (the starts are independent and compared in
+        order). 2: 0.67-0.70 s against 0.96 s with 1 on tosca cat1 and horse5 at 10k vertices
+        (docs/benchmarks.md, "Seventh session").
     """
 
     name: ClassVar[str] = "fmap"
@@ -231,6 +238,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
     polish_k: tuple[int, ...] = (120, 160)
     adjoint: bool = True
     snap_radius: float = 0.03
+    threads: int = 2
 
     def __post_init__(self) -> None:
         owner = self._check_spectral()
@@ -248,6 +256,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
                                                                 allow_empty=True))
         check_bool(owner, "adjoint", self.adjoint)
         check_float(owner, "snap_radius", self.snap_radius, low=0.0)
+        check_int(owner, "threads", self.threads, low=1)
 
     def refine(self, source: "PreparedShape", target: "PreparedShape",
                matches: "KeypointMatches") -> NDArray[np.int64]:
@@ -288,8 +297,9 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
             if not np.array_equal(snapped, pb):
                 starts.append(snapped)
             judge = self._judge(source, target, samp_a, samp_b) if len(starts) > 1 or self.orientation_rounds else None
-            best: tuple[float, NDArray[np.float64], bool, NDArray[np.int64], NDArray[np.bool_]] | None = None
-            for targets in starts:  # the matcher's targets, then the snapped ones: the smaller defect wins
+
+            def run(targets: NDArray[np.int64]) -> tuple[float, NDArray[np.float64], bool, NDArray[np.bool_]]:
+                """One start: consensus, first ZoomOut, orientation rounds; (defect, C, restarted, kept)."""
                 fit, keep = self._initial_map(pa, targets, sa.eigenvalues, sb.eigenvalues, phi_a, phi_b, k0)
                 c, images = grow(fit(keep))
                 restarted, defect = False, 0.0
@@ -298,6 +308,16 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
                     defect = judged[0]
                     if self.orientation_rounds > 0:
                         c, restarted, defect = self._orientation_rounds(judge, judged, samp_a, c, images, restart, grow)
+                return defect, c, restarted, keep
+
+            workers = min(self.threads, len(starts), os.cpu_count() or 1)
+            if workers > 1:  # independent starts, one BLAS thread each: the same bits as one after the other
+                with ThreadPoolExecutor(max_workers=workers) as pool:
+                    runs = list(pool.map(run, starts))
+            else:
+                runs = [run(targets) for targets in starts]
+            best: tuple[float, NDArray[np.float64], bool, NDArray[np.int64], NDArray[np.bool_]] | None = None
+            for targets, (defect, c, restarted, keep) in zip(starts, runs):  # the first smallest defect wins
                 if len(starts) > 1:
                     log.debug("fmap refiner: start from the %s targets: defect %.3f",
                               "snapped" if targets is snapped else "matcher's", defect)
@@ -413,15 +433,24 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         pairs, and the subset the consensus (and the inlier test) kept."""
         unit = 1.0 / max(float(lam_a[k0 - 1]), 1e-12)
         times = unit * np.geomspace(self.time_min, self.time_max, self.n_times)
+        # every landmark's heat-kernel columns once (each column is normalised on its own): column
+        # ti * M + j is landmark j at time ti, the order landmark_coefficients gives a subset
+        cols_a = landmark_coefficients(lam_a[:k0], phi_a[pa, :k0], times)
+        cols_b = landmark_coefficients(lam_b[:k0], phi_b[pb, :k0], times)
+        offsets = np.arange(times.size)[:, None] * pa.size
+
+        def fit_rows(rows: NDArray[np.int64]) -> NDArray[np.float64]:
+            """Maps fitted to the seed pairs ``rows``: (p,) sorted gives (k0, k0), (R, p) gives (R, k0, k0)."""
+            cix = (offsets + rows[..., None, :]).reshape(*rows.shape[:-1], -1)
+            desc_a, desc_b = np.moveaxis(cols_a[:, cix], 0, -2), np.moveaxis(cols_b[:, cix], 0, -2)
+            return fit_functional_map(desc_a, desc_b, lam_a[:k0], lam_b[:k0], self.w_lap)
 
         def fit(keep: NDArray[np.bool_]) -> NDArray[np.float64]:
-            desc_a = landmark_coefficients(lam_a[:k0], phi_a[pa[keep], :k0], times)
-            desc_b = landmark_coefficients(lam_b[:k0], phi_b[pb[keep], :k0], times)
-            return fit_functional_map(desc_a, desc_b, lam_a[:k0], lam_b[:k0], self.w_lap)
+            return fit_rows(np.flatnonzero(keep))
 
         keep = np.ones(pa.size, dtype=bool)
         if self.consensus > 0 and pa.size > self.consensus_size:
-            keep = self._consensus(pa, pb, phi_a, phi_b, k0, fit)
+            keep = self._consensus(pa, pb, phi_a, phi_b, k0, fit_rows)
         if self.inlier_factor > 0 and pa.size >= 8:
             c0 = fit(keep)
             res = np.linalg.norm(phi_a[pa, :k0] @ c0 - phi_b[pb, :k0], axis=1)
@@ -432,18 +461,19 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         return fit, keep
 
     def _consensus(self, pa: NDArray[np.int64], pb: NDArray[np.int64], phi_a: NDArray[np.float64],
-                   phi_b: NDArray[np.float64], k0: int, fit: Callable[[NDArray[np.bool_]], NDArray[np.float64]]
+                   phi_b: NDArray[np.float64], k0: int, fit_rows: Callable[[NDArray[np.int64]], NDArray[np.float64]]
                    ) -> NDArray[np.bool_]:
-        """The largest set of seed pairs consistent with a map fitted on a random subset."""
+        """The largest set of seed pairs consistent with a map fitted on a random subset (the
+        subsets' maps fitted in one stacked solve)."""
         rng = np.random.default_rng(0)
+        subsets = np.sort([rng.choice(pa.size, size=self.consensus_size, replace=False)
+                           for _ in range(self.consensus)], axis=1)
+        maps = fit_rows(subsets)
         emb_a, emb_b = phi_a[pa, :k0], phi_b[pb, :k0]
         own = np.arange(pa.size)
         best = np.ones(pa.size, dtype=bool)
         best_count = -1
-        for _ in range(self.consensus):
-            subset = np.zeros(pa.size, dtype=bool)
-            subset[rng.choice(pa.size, size=self.consensus_size, replace=False)] = True
-            c = fit(subset)
+        for c in maps:
             consistent = nearest_rows(emb_a, emb_b @ c.T) == own  # the adjoint form, as fmap reads maps
             count = int(consistent.sum())
             if count > best_count:

@@ -105,6 +105,27 @@ def test_fit_recovers_a_known_map():
     assert np.allclose(c, q, atol=1e-6)
 
 
+def test_stacked_fits_are_the_fits_one_by_one():
+    rng = np.random.default_rng(5)
+    la, lb = np.sort(rng.random(12)), np.sort(rng.random(12))
+    a, b = rng.standard_normal((9, 12, 8)), rng.standard_normal((9, 12, 8))
+    stacked = fit_functional_map(a, b, la, lb, w_lap=1.0)
+    assert stacked.shape == (9, 12, 12)
+    for r in range(9):
+        assert np.allclose(stacked[r], fit_functional_map(a[r], b[r], la, lb, w_lap=1.0), rtol=0, atol=1e-12)
+    with pytest.raises(FunctionalMapError, match="stacked"):
+        fit_functional_map(a, b[0], la, lb, w_lap=1.0)
+
+
+def test_nearest_rows_of_float32_rows_and_one_base_row():
+    rng = np.random.default_rng(6)
+    q = rng.standard_normal((2500, 30)).astype(np.float32)
+    b = rng.standard_normal((400, 30)).astype(np.float32)
+    want = np.argmin(((q[:, None, :].astype(np.float64) - b[None].astype(np.float64)) ** 2).sum(-1), axis=1)
+    assert np.mean(nearest_rows(q, b) == want) > 0.999  # float32 rounding of near-ties only
+    assert np.array_equal(nearest_rows(q, b[:1]), np.zeros(2500, dtype=np.int64))
+
+
 def test_zoomout_keeps_the_identity_of_a_shape_with_itself(fixture):
     a = fixture[1]
     phi = a.spectrum.eigenvectors
@@ -133,6 +154,24 @@ def test_fmap_refiner_maps_the_isometric_twin_closely(fixture):
     err = np.linalg.norm(b.mesh.vertices[out] - b.mesh.vertices[truth], axis=1)
     assert err.mean() < 0.03  # unit area; the twin is bent, and 1,500 vertices are coarse
     assert np.median(err) < 0.03
+
+
+def test_the_two_starts_on_two_threads_give_the_map_of_one_thread(fixture, monkeypatch):
+    """The starts are independent: the map is the same to the bit on one or two threads (and on
+    a machine of one core, where the refiner runs them one after the other)."""
+    from hiercorr.conformance import _seed
+    from hiercorr.plugins.refiners import FunctionalMapRefiner, landmark_vertices
+
+    a, b, truth = fixture
+    seed = _seed(a, b, truth, len(a.keypoints), wrong=True, seed=1)
+    pa, pb = landmark_vertices(a, b, seed)
+    assert not np.array_equal(FunctionalMapRefiner(snap_radius=0.06)._snapped(a, b, pa, pb), pb)  # two starts
+    one = FunctionalMapRefiner(threads=1, snap_radius=0.06).refine(a, b, seed)
+    assert np.array_equal(FunctionalMapRefiner(threads=2, snap_radius=0.06).refine(a, b, seed), one)
+    monkeypatch.setattr("os.cpu_count", lambda: 1)
+    assert np.array_equal(FunctionalMapRefiner(threads=2, snap_radius=0.06).refine(a, b, seed), one)
+    with pytest.raises(ConfigError, match="threads"):
+        FunctionalMapRefiner(threads=0)
 
 
 def test_conformance_catches_a_broken_refiner(fixture):

@@ -141,12 +141,15 @@ def fit_functional_map(desc_a: NDArray[np.float64], desc_b: NDArray[np.float64],
     With diagonal eigenvalue matrices the problem separates by rows of ``C``: row ``r`` solves
     ``c (B B^T + w_lap diag((lb - la_r)^2)) = a_r B^T``. Eigenvalues are divided by the
     largest of both so that ``w_lap`` does not depend on the shapes' scale or basis size.
+    Stacked descriptors (a leading axis of ``R`` problems with the same eigenvalues) give ``R``
+    maps at once, each the one its own 2-D call gives (up to the rounding of the stacked
+    products).
 
     Parameters
     ----------
-    desc_a : (ka, d) float64
+    desc_a : (ka, d) or (R, ka, d) float64
         Descriptor coefficients on the source.
-    desc_b : (kb, d) float64
+    desc_b : (kb, d) or (R, kb, d) float64
         The corresponding descriptors' coefficients on the target.
     evals_a : (ka,) float64
     evals_b : (kb,) float64
@@ -155,24 +158,27 @@ def fit_functional_map(desc_a: NDArray[np.float64], desc_b: NDArray[np.float64],
 
     Returns
     -------
-    (ka, kb) float64
+    (ka, kb) or (R, ka, kb) float64
     """
     a = np.asarray(desc_a, dtype=np.float64)
     b = np.asarray(desc_b, dtype=np.float64)
     la, lb = np.asarray(evals_a, dtype=np.float64), np.asarray(evals_b, dtype=np.float64)
-    if a.shape[1] != b.shape[1] or a.shape[0] != la.size or b.shape[0] != lb.size:
+    if (a.ndim not in (2, 3) or a.ndim != b.ndim or a.shape[:-2] != b.shape[:-2] or a.shape[-1] != b.shape[-1]
+            or a.shape[-2] != la.size or b.shape[-2] != lb.size):
         raise FunctionalMapError(
-            f"descriptors (ka, d) {a.shape} and (kb, d) {b.shape} must share d and match the "
-            f"eigenvalues ({la.size}, {lb.size})"
+            f"descriptors (ka, d) {a.shape} and (kb, d) {b.shape} (or both stacked) must share d and "
+            f"match the eigenvalues ({la.size}, {lb.size})"
         )
     scale = max(float(np.max(np.abs(la), initial=0.0)), float(np.max(np.abs(lb), initial=0.0)), 1e-12)
     la, lb = la / scale, lb / scale
-    gram = b @ b.T                                   # (kb, kb)
-    rhs = a @ b.T                                    # (ka, kb)
-    ridge = 1e-9 * max(float(np.trace(gram)) / max(lb.size, 1), 1e-12)
-    diag = w_lap * (lb[None, :] - la[:, None]) ** 2 + ridge          # (ka, kb): one system per row
-    mats = gram[None, :, :] + diag[:, :, None] * np.eye(lb.size)[None, :, :]
-    sol = np.linalg.solve(mats, rhs[:, :, None])[:, :, 0]  # symmetric: c mat = rhs <=> mat c^T = rhs^T
+    bt = np.swapaxes(b, -1, -2)
+    gram = b @ bt                                    # (..., kb, kb)
+    rhs = a @ bt                                     # (..., ka, kb)
+    trace = np.trace(gram, axis1=-2, axis2=-1) if gram.ndim == 3 else float(np.trace(gram))
+    ridge = 1e-9 * np.maximum(np.asarray(trace) / max(lb.size, 1), 1e-12)
+    diag = w_lap * (lb[None, :] - la[:, None]) ** 2 + np.asarray(ridge)[..., None, None]  # one system per row
+    mats = gram[..., None, :, :] + diag[..., :, :, None] * np.eye(lb.size)
+    sol = np.linalg.solve(mats, rhs[..., None])[..., 0]  # symmetric: c mat = rhs <=> mat c^T = rhs^T
     return np.asarray(sol, dtype=np.float64)
 
 
@@ -184,12 +190,14 @@ floats)."""
 def nearest_rows(query: NDArray[np.floating[Any]], base: NDArray[np.floating[Any]]) -> NDArray[np.int64]:
     """Index of the nearest row of ``base`` for every row of ``query`` (exact, Euclidean).
 
-    Brute force in blocks of :data:`NN_CHUNK` queries through one matrix product each:
-    ``|q - b|^2 = |q|^2 - 2 q.b + |b|^2``, in float32 (exact up to the float32 rounding of
-    near-ties). In the 30-100 dimensions of a spectral embedding this is 2-5x faster than
-    scipy's cKDTree (cat1 -> cat0 at 10k vertices, same run: docs/paper-reading.md, "Issue 12"),
-    and float32 makes the refiner 1.65x faster than float64 with the same dense error on tosca
-    horse5 and centaur2 (docs/paper-reading.md, "Issue 12, third session").
+    Brute force in blocks of :data:`NN_CHUNK` queries through one matrix product each, in
+    float32: the nearest row maximises ``q.b - |b|^2 / 2``, read as the product of ``[q, 1]``
+    with ``[b, -|b|^2 / 2]`` (exact up to the float32 rounding of near-ties). In the 30-100
+    dimensions of a spectral embedding this is 2-5x faster than scipy's cKDTree (cat1 -> cat0 at
+    10k vertices, same run: docs/paper-reading.md, "Issue 12"); float32 makes the refiner 1.65x
+    faster than float64 with the same dense error on tosca horse5 and centaur2 (third session),
+    and folding ``|b|^2`` into the product 1.5-2.2x faster than subtracting it afterwards (2000
+    x 2000 rows, k = 20-80; "Issue 12, seventh session").
 
     Parameters
     ----------
@@ -200,15 +208,19 @@ def nearest_rows(query: NDArray[np.floating[Any]], base: NDArray[np.floating[Any
     -------
     (q,) int64
     """
-    q = np.asarray(query, dtype=np.float32)
-    b = np.asarray(base, dtype=np.float32)
-    if q.ndim != 2 or b.ndim != 2 or q.shape[1] != b.shape[1] or b.shape[0] == 0:
-        raise FunctionalMapError(f"query (q, k) and base (b, k) with b >= 1 expected, got {q.shape} and {b.shape}")
-    bb = np.einsum("ij,ij->i", b, b)
+    query, base = np.asarray(query), np.asarray(base)
+    if query.ndim != 2 or base.ndim != 2 or query.shape[1] != base.shape[1] or base.shape[0] == 0:
+        raise FunctionalMapError(f"query (q, k) and base (b, k) with b >= 1 expected, got {query.shape} and {base.shape}")
+    k = query.shape[1]
+    b = np.empty((base.shape[0], k + 1), dtype=np.float32)
+    b[:, :k] = base
+    b[:, k] = -0.5 * np.einsum("ij,ij->i", b[:, :k], b[:, :k])
+    q = np.empty((query.shape[0], k + 1), dtype=np.float32)
+    q[:, :k] = query
+    q[:, k] = 1.0
     out = np.empty(q.shape[0], dtype=np.int64)
     for s in range(0, q.shape[0], NN_CHUNK):
-        d = bb[None, :] - 2.0 * (q[s:s + NN_CHUNK] @ b.T)
-        out[s:s + NN_CHUNK] = np.argmin(d, axis=1)
+        out[s:s + NN_CHUNK] = np.argmax(q[s:s + NN_CHUNK] @ b.T, axis=1)
     return out
 
 
