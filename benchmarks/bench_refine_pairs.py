@@ -7,11 +7,11 @@ time is kept. One BLAS thread (the refiner sets it). Ratios are to the sixth, fi
 second sessions' refiners timed in the same process:
 
 - ``default``: today's refiner (a second start from snapped seed targets, the two starts on two
-  threads; polish steps at k = 120, 160 on the 160-eigenpair basis);
+  threads; polish steps at k = 120, 160 on the 160-eigenpair basis, fitted with area weights);
 - ``1 thread``: the same on one thread (``threads = 1``), the same map to the bit;
-- ``sixth``: one thread with the sixth session's nearest-row search (the squared norms
-  subtracted after the matrix product: :func:`sixth_nearest_rows`; the consensus is today's
-  stacked solve); the same maps;
+- ``sixth``: the sixth session's: one thread, unweighted polish fits and its nearest-row search
+  (the squared norms subtracted after the matrix product: :func:`sixth_nearest_rows`; the
+  consensus is today's stacked solve, the same maps);
 - ``fifth``: the fifth session's (no seed snapping: one start);
 - ``fourth``: the fourth session's (k_init = 15, polish steps at k = 90, 100);
 - ``third``: the third session's (no mirror restarts, every restart grown to ``k_final``, no
@@ -43,9 +43,9 @@ from hiercorr.plugins.refiners import FunctionalMapRefiner
 REFINERS = {
     "default": FunctionalMapRefiner(),
     "1 thread": FunctionalMapRefiner(threads=1),
-    "sixth": FunctionalMapRefiner(threads=1),
-    "fifth": FunctionalMapRefiner(snap_radius=0.0),
-    "fourth": FunctionalMapRefiner(k_init=15, polish_k=(90, 100), snap_radius=0.0),
+    "sixth": FunctionalMapRefiner(threads=1, polish_area_weights=False),
+    "fifth": FunctionalMapRefiner(snap_radius=0.0, threads=1, polish_area_weights=False),
+    "fourth": FunctionalMapRefiner(k_init=15, polish_k=(90, 100), snap_radius=0.0, polish_area_weights=False),
     "third": FunctionalMapRefiner(k_init=15, mirror_restarts=False, restart_judge_k=0, polish_k=(), snap_radius=0.0),
     "second": FunctionalMapRefiner(k_init=15, orientation_rounds=0, n_cells=4, snap_radius=0.0),
 }

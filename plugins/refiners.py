@@ -217,6 +217,15 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         target keypoints sit 0.05-0.08 from the true images, and a fit to them can put whole
         regions on the wrong side. 0 turns it off (the fifth session's refiner). 0.03 and the
         two-start rule: docs/paper-reading.md, "Issue 12, sixth session".
+    polish_area_weights : bool
+        Fit each polish step by least squares weighted by the source vertices' areas (the lumped
+        mass the basis is orthonormal in, so that a finely meshed region does not count more
+        than its area). Dense error: tosca5k 0.01482 -> 0.01463 (8 of 11 pairs better), the
+        SHREC'10-style set 0.0158 -> 0.0156 (168 pairs, 84 better and 44 worse; wolf + centaur
+        0.01371 -> 0.01354, dog + horse 0.01790 -> 0.01765), tosca 0.01452 -> 0.01461 (9 of 17
+        better), TOPKIDS level; weighting the samples' ZoomOut as well was worse
+        (docs/paper-reading.md, "Issue 12, seventh session"). False: unweighted, the sixth
+        session's refiner.
     threads : int
         Threads for the two starts (at most the machine's cores), each with one BLAS thread; the
         map is the same to the bit for any value (the starts are independent and compared in
@@ -239,6 +248,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
     adjoint: bool = True
     snap_radius: float = 0.03
     threads: int = 2
+    polish_area_weights: bool = True
 
     def __post_init__(self) -> None:
         owner = self._check_spectral()
@@ -257,6 +267,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         check_bool(owner, "adjoint", self.adjoint)
         check_float(owner, "snap_radius", self.snap_radius, low=0.0)
         check_int(owner, "threads", self.threads, low=1)
+        check_bool(owner, "polish_area_weights", self.polish_area_weights)
 
     def refine(self, source: "PreparedShape", target: "PreparedShape",
                matches: "KeypointMatches") -> NDArray[np.int64]:
@@ -329,9 +340,10 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
             out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
             if self.polish_k:
                 near = cKDTree(target.mesh.vertices[samp_b])
+                weights = source.mesh.vertex_areas if self.polish_area_weights else None  # the basis' inner product
             for k in sorted({min(k, kmax) for k in self.polish_k}):  # ZoomOut steps on every source vertex,
-                c = functional_map_from_pointwise(phi_a[:, :k], phi_b[out, :k])  # searched around the last map
-                start = np.asarray(near.query(target.mesh.vertices[out])[1], dtype=np.int64)
+                c = functional_map_from_pointwise(phi_a[:, :k], phi_b[out, :k], weights)  # searched around the
+                start = np.asarray(near.query(target.mesh.vertices[out])[1], dtype=np.int64)  # last map's image
                 out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint, start=start)
         if restarted:  # trust only the seed pairs the new map agrees with (3-D, within 5% of sqrt(area))
             xb = target.mesh.vertices

@@ -117,6 +117,18 @@ def test_stacked_fits_are_the_fits_one_by_one():
         fit_functional_map(a, b[0], la, lb, w_lap=1.0)
 
 
+def test_weighted_fit_counts_a_row_of_weight_two_as_two_rows():
+    from hiercorr.fmap import functional_map_from_pointwise
+
+    rng = np.random.default_rng(7)
+    a, b = rng.standard_normal((50, 6)), rng.standard_normal((50, 6))
+    w = np.ones(50)
+    w[:10] = 2.0
+    twice = functional_map_from_pointwise(np.concatenate([a, a[:10]]), np.concatenate([b, b[:10]]))
+    assert np.allclose(functional_map_from_pointwise(a, b, w), twice, rtol=0, atol=1e-12)
+    assert not np.allclose(functional_map_from_pointwise(a, b), twice, rtol=0, atol=1e-6)
+
+
 def test_nearest_rows_of_float32_rows_and_one_base_row():
     rng = np.random.default_rng(6)
     q = rng.standard_normal((2500, 30)).astype(np.float32)
@@ -508,5 +520,12 @@ def test_polish_steps_on_the_dense_map_sharpen_it(fixture):
     err = {pk: float(np.linalg.norm(xb[reg.create("refiner", "fmap", {"polish_k": list(pk)}).refine(a, b, seed)]
                                     - xb[truth], axis=1).mean()) for pk in ((), (90, 100))}
     assert err[(90, 100)] < err[()]
+    uniform = reg.create("refiner", "fmap", {"polish_area_weights": False}).refine(a, b, seed)
+    weighted = reg.create("refiner", "fmap").refine(a, b, seed)  # the default: fits weighted by vertex areas
+    assert not np.array_equal(uniform, weighted)
+    for out in (uniform, weighted):
+        assert float(np.linalg.norm(xb[out] - xb[truth], axis=1).mean()) < 0.03
+    with pytest.raises(ConfigError, match="polish_area_weights"):
+        reg.create("refiner", "fmap", {"polish_area_weights": "yes"})
     with pytest.raises(ConfigError, match="polish_k"):
         reg.create("refiner", "fmap", {"polish_k": [1]})
