@@ -11,7 +11,7 @@ target keypoints and the same targets snapped to the nearby vertex of nearest WK
 (:mod:`hiercorr.seeds`), and the start whose map has the smaller defect is kept; its
 point-to-point map is then read for every working-mesh vertex of the source and sharpened by
 ZoomOut steps on that dense map. Its constants and the experiments that chose them:
-docs/paper-reading.md, "Issue 12" (and its third to sixth sessions).
+docs/paper-reading.md, "Issue 12" (and its third to seventh sessions).
 """
 
 from __future__ import annotations
@@ -229,8 +229,8 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
     threads : int
         Threads for the two starts (at most the machine's cores), each with one BLAS thread; the
         map is the same to the bit for any value (the starts are independent and compared in
-        order). 2: 0.67-0.70 s against 0.96 s with 1 on tosca cat1 and horse5 at 10k vertices
-        (docs/benchmarks.md, "Seventh session").
+        order). 2: 0.72-0.80 s a pair against 0.93-1.05 s with 1 (four tosca pairs at 10k
+        vertices, timed alone: docs/benchmarks.md, "Seventh session").
     """
 
     name: ClassVar[str] = "fmap"
