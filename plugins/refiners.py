@@ -45,8 +45,8 @@ from hiercorr.fmap import (
 from hiercorr.hookspecs import hookimpl
 from hiercorr.orientation import map_orientation, outward_sign, sample_triangles
 from hiercorr.params import check_bool, check_float, check_int, check_int_tuple
+from hiercorr.plugins.spectral_descriptors import WaveKernelSignature
 from hiercorr.seeds import snap_targets
-from hiercorr.signatures import wave_kernel_signature, wks_energies
 
 if TYPE_CHECKING:
     from hiercorr.prepared import PreparedShape
@@ -421,20 +421,20 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
 
     def _snapped(self, source: "PreparedShape", target: "PreparedShape", pa: NDArray[np.int64],
                  pb: NDArray[np.int64]) -> NDArray[np.int64]:
-        """The seeds' target vertices moved by :func:`hiercorr.seeds.snap_targets` (WKS at the
-        descriptors' eigenpairs, Aubry et al.'s 100 energies and width 6)."""
+        """The seeds' target vertices moved by :func:`hiercorr.seeds.snap_targets` (the ``wks``
+        descriptor plugin with its defaults, Aubry et al.'s 100 energies and width 6, at the
+        descriptors' eigenpairs)."""
         if self.snap_radius == 0:
             return pb
+        wks = WaveKernelSignature()
 
-        def wks(shape: "PreparedShape") -> Callable[[NDArray[np.int64]], NDArray[np.float64]]:
-            spec = shape.descriptor_spectrum
-            lam, phi = spec.eigenvalues[1:], spec.eigenvectors[:, 1:]
-            energies, sigma = wks_energies(lam, 100, 6.0)
-            return lambda rows: wave_kernel_signature(lam, phi[rows], energies, sigma)
+        def signatures(shape: "PreparedShape") -> Callable[[NDArray[np.int64]], NDArray[np.float64]]:
+            return lambda rows: wks.compute(shape.descriptor_spectrum, rows).values
 
         try:
-            return snap_targets(wks(source)(pa), wks(target), target.mesh.vertices, pb, self.snap_radius)
-        except DescriptorInputError as err:  # a spectrum too narrow for the WKS energies: one start
+            return snap_targets(signatures(source)(pa), signatures(target), target.mesh.vertices, pb,
+                                self.snap_radius)
+        except DescriptorInputError as err:  # a spectrum the WKS cannot be read from: one start
             log.info("fmap refiner: no seed snapping (%s)", err)
             return pb
 
