@@ -1,7 +1,7 @@
 """Spectral point descriptors: HKS, WKS and scale-invariant HKS (kind "descriptor").
 
 The maths are pure functions on eigenvalue/eigenvector arrays in :mod:`hiercorr.signatures`
-(re-exported here); each plugin class stores its parameters, picks its scales from the spectrum
+(import them from there); each plugin class stores its parameters, picks its scales from the spectrum
 and calls them.
 
 All three assume the spectrum of a working mesh scaled to unit area (as the pipeline makes
@@ -25,7 +25,6 @@ from hiercorr.params import check_bool, check_float, check_int
 from hiercorr.results import Descriptors, Spectrum
 from hiercorr.signatures import (
     heat_kernel_signature,
-    heat_trace,
     hks_times,
     scale_invariant_hks,
     wave_kernel_signature,
@@ -33,18 +32,7 @@ from hiercorr.signatures import (
 )
 from hiercorr.validation import check_vertex_indices
 
-__all__ = [
-    "DescriptorInputError",
-    "heat_kernel_signature",
-    "heat_trace",
-    "hks_times",
-    "wave_kernel_signature",
-    "wks_energies",
-    "scale_invariant_hks",
-    "HeatKernelSignature",
-    "WaveKernelSignature",
-    "ScaleInvariantHKS",
-]
+__all__ = ["HeatKernelSignature", "WaveKernelSignature", "ScaleInvariantHKS"]
 
 # -- shared plumbing ------------------------------------------------------------------------------
 def _check_points(spectrum: Spectrum, points: ArrayLike, owner: str) -> NDArray[np.int64]:

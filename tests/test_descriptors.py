@@ -11,20 +11,12 @@ import pytest
 from conftest import DATA
 from conftest import icosphere as icosphere_mesh
 
-from hiercorr.errors import ConfigError
+from hiercorr.errors import ConfigError, DescriptorInputError
 from hiercorr.mesh import Mesh
-from hiercorr.plugins.spectral_descriptors import (
-    DescriptorInputError,
-    HeatKernelSignature,
-    ScaleInvariantHKS,
-    WaveKernelSignature,
-    heat_kernel_signature,
-    hks_times,
-    wave_kernel_signature,
-    wks_energies,
-)
+from hiercorr.plugins.spectral_descriptors import HeatKernelSignature, ScaleInvariantHKS, WaveKernelSignature
 from hiercorr.registry import BUILTIN_MODULES, make_registry
 from hiercorr.results import Descriptors, Spectrum
+from hiercorr.signatures import heat_kernel_signature, hks_times, wave_kernel_signature, wks_energies
 from hiercorr.spectral import eigenpairs
 
 MODULE = "hiercorr.plugins.spectral_descriptors"

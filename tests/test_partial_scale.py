@@ -13,8 +13,8 @@ from hiercorr.fmap import pointwise_map
 from hiercorr.partial_fmap import landmark_distance_map, slanted_landmark_map, slanted_size, slanted_zoomout
 from hiercorr.partial_scale import area_ratio, has_boundary, in_target_units, rescaled_descriptors
 from hiercorr.plugins.partial_refiner import LandmarkDistanceRefiner, PartialFunctionalMapRefiner
-from hiercorr.plugins.spectral_descriptors import wave_kernel_signature
 from hiercorr.results import Correspondences, KeypointMatches
+from hiercorr.signatures import wave_kernel_signature
 from hiercorr.spectral import eigenpairs
 
 CFG = {"keypoints": {"n_points": 40}, "solver": {"use": "lap"}}
