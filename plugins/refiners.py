@@ -290,11 +290,12 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         with threadpool_limits(1):  # one BLAS thread: the same answer and time on any machine load
             samp_a = grid_sample(source.mesh.vertices, self.sample)
             samp_b = grid_sample(target.mesh.vertices, self.sample)
+            rows_a, rows_b = phi_a[samp_a], phi_b[samp_b]  # the bases at the samples, gathered once
 
             def grow(c: NDArray[np.float64], to: int = kf) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
                 """ZoomOut on the samples up to size ``to``: C and each source sample's target sample."""
-                c = zoomout(c, phi_a[samp_a], phi_b[samp_b], max(to, c.shape[0]), self.step, adjoint=self.adjoint)
-                return c, samp_b[pointwise_map(c, phi_a[samp_a], phi_b[samp_b], self.adjoint)]
+                c = zoomout(c, rows_a, rows_b, max(to, c.shape[0]), self.step, adjoint=self.adjoint)
+                return c, samp_b[pointwise_map(c, rows_a, rows_b, self.adjoint)]
 
             def restart(images: NDArray[np.int64], trusted: NDArray[np.bool_],
                         k: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
