@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 from threadpoolctl import ThreadpoolController
 
-from hiercorr.consistency import ConsistencyParams
+from hiercorr.consistency import ConsistencyParams, Tables
 from hiercorr.hookspecs import hookimpl
 from hiercorr.matching import Frames, MatchWeights, match_flat, match_trees
 from hiercorr.params import check_bool, check_float, check_int
@@ -53,6 +53,12 @@ def _one_thread() -> AbstractContextManager[object]:
 
 def _frames(shape: "PreparedShape") -> Frames | None:
     return (shape.directions, shape.normals) if shape.has_orientation else None  # type: ignore[return-value]
+
+
+def _triples(source: "PreparedShape", target: "PreparedShape") -> Tables | None:
+    """The two shapes' triple tables, computed once a shape (by its preparation)."""
+    a, b = source.triples, target.triples
+    return None if a is None or b is None else (a, b)
 
 
 def _consistency(on: bool, trust_geodesic: float, trust_orientation: float,
@@ -190,7 +196,7 @@ class HierarchicalMatcher:
                                source.point_descriptors.values, target.point_descriptors.values,
                                source.region_descriptors.values, target.region_descriptors.values,
                                solver.solve, self.weights(), frames_s=_frames(source),
-                               frames_t=_frames(target))
+                               frames_t=_frames(target), triples=_triples(source, target))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -250,7 +256,7 @@ class FlatMatcher:
         with _one_thread():
             return match_flat(source.geodesics, target.geodesics, source.point_descriptors.values,
                               target.point_descriptors.values, solver.solve, w, frames_s=_frames(source),
-                              frames_t=_frames(target))
+                              frames_t=_frames(target), triples=_triples(source, target))
 
 
 @hookimpl

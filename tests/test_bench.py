@@ -90,3 +90,15 @@ def test_bench_command(manifest, tmp_path, capsys):
     out, err = capsys.readouterr()
     assert code == 0, err
     assert "Table 1" in out and "| lap |" in out
+
+
+def test_table1_reports_the_mean_and_the_median_matching_time():
+    from hiercorr.bench.report import table_by_method
+
+    rows = [{"method": "m", "status": "ok", "error_normalised": 0.1, "M": 10, "matching": t, "strength": None}
+            for t in (0.01, 0.02, 0.9)]
+    rows.append({"method": "m", "status": "failed", "matching": 5.0, "strength": None})
+    header, body = table_by_method(rows)
+    row = dict(zip(header, body[0]))
+    assert row["matching s"] == pytest.approx(0.31) and row["median matching s"] == pytest.approx(0.02)
+    assert row["failed"] == 1

@@ -208,3 +208,39 @@ def test_triple_table_is_every_triple_orientation(sphere_kp):
     assert tab[0, 1, 2] > 0.5  # the counter-clockwise triangle of the test above
     np.testing.assert_allclose(tab, -tab.transpose(0, 2, 1), atol=1e-14)  # antisymmetric
     np.testing.assert_allclose(tab, tab.transpose(1, 2, 0), atol=1e-14)  # cyclic
+
+
+def test_prepared_shape_triples_are_its_table_computed_by_prepare(tmp_path):
+    from dataclasses import replace
+
+    from hiercorr import PreparedShape
+    from hiercorr.bench.demo import demo_pair
+    from hiercorr.consistency import triple_tables
+    from hiercorr.errors import SolverError
+    from hiercorr.pipeline import Pipeline
+
+    pipe = Pipeline({"preprocess": {"target_vertices": 2000}, "spectrum": {"n_eigenpairs": 30},
+                     "keypoints": {"n_points": 30}, "refine": "none"})
+    pair = demo_pair(resolution=2000)
+    shape = pipe.prepare(pair.target)
+    assert "triples" in shape.__dict__  # prepare computed it: no match pays it
+    k = len(shape.keypoints)
+    tab = shape.triples
+    assert tab.shape == (k, k, k) and not tab.flags.writeable and shape.triples is tab
+    np.testing.assert_array_equal(tab, triple_table(shape.directions, shape.normals))
+    again = PreparedShape.load(shape.save(tmp_path / "s.npz"))  # not saved: computed on first use
+    assert "triples" not in again.__dict__
+    np.testing.assert_array_equal(again.triples, tab)
+    assert "triples" in pipe.prepare(again).__dict__
+    assert replace(shape, directions=None, normals=None).triples is None
+    # the matcher reads the shapes' tables (a loaded shape's on first use); the same pairs
+    source = pipe.prepare(pair.source)
+    m, s = pipe.plugin("matching"), pipe.plugin("solver")
+    bare_s = PreparedShape.load(source.save(tmp_path / "a.npz"))
+    first, second = m.match(source, shape, s).pairs, m.match(bare_s, again, s).pairs
+    assert "triples" in bare_s.__dict__
+    np.testing.assert_array_equal(first.source, second.source)
+    np.testing.assert_array_equal(first.target, second.target)
+    frames = (shape.directions, shape.normals)
+    with pytest.raises(SolverError, match=r"source's triple table must be"):
+        triple_tables(frames, frames, (tab[:-1, :-1, :-1], tab))

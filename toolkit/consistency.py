@@ -39,7 +39,7 @@ from . import consistency_compiled as compiled
 from .errors import SolverError
 from .orientation import triple_table
 
-__all__ = ["ConsistencyParams", "DENSE_EIGEN_BELOW", "leading_eigenvector", "consistent_seeds", "pair_consensus",
+__all__ = ["ConsistencyParams", "Tables", "DENSE_EIGEN_BELOW", "leading_eigenvector", "consistent_seeds", "pair_consensus",
            "trusted_mask", "rematch_costs", "refine_pairs", "triple_tables"]
 
 log = logging.getLogger(__name__)
@@ -51,9 +51,10 @@ of the source's and of the target's frames."""
 
 
 TABLE_CACHE_SIZE = 2
-"""Triple tables kept (8 MB each at 100 keypoints) for frames seen again: a shape matched
-against several others in a row (a null shape against its poses, a pair under several methods)
-pays its table once (issue 13, sixth part; about 2.5% of the default matcher on TOSCA)."""
+"""Triple tables kept (8 MB each at 100 keypoints) for frames seen again, when a caller of the
+functions here passes frames without tables: a shape matched against several others in a row
+pays its table once (issue 13, sixth part). The built-in matchers pass the prepared shapes' own
+tables (:attr:`hiercorr.prepared.PreparedShape.triples`, computed by the preparation) instead."""
 
 _tables: OrderedDict[bytes, NDArray[np.float64]] = OrderedDict()
 _tables_lock = threading.Lock()
@@ -88,11 +89,25 @@ def _table(frames: Frames) -> NDArray[np.float64]:
 
 
 def triple_tables(frames_s: Frames | None, frames_t: Frames | None, triples: Tables | None = None) -> Tables | None:
-    """The triple tables of both shapes (None without both frames), computed once a match and
-    kept for the last :data:`TABLE_CACHE_SIZE` frames seen (read-only); ``triples`` when given."""
+    """The triple tables of both shapes (None without both frames): ``triples`` when given (a
+    prepared shape's :attr:`~hiercorr.prepared.PreparedShape.triples`), else computed once a
+    match and kept for the last :data:`TABLE_CACHE_SIZE` frames seen (read-only).
+
+    Raises
+    ------
+    SolverError
+        If a given table is not (k, k, k) for its shape's k keypoints.
+    """
     if frames_s is None or frames_t is None:
         return None
-    return triples if triples is not None else (_table(frames_s), _table(frames_t))
+    if triples is None:
+        return _table(frames_s), _table(frames_t)
+    for table, frames, side in zip(triples, (frames_s, frames_t), ("source", "target")):
+        k = frames[1].shape[0]
+        if np.shape(table) != (k, k, k):
+            raise SolverError(f"the {side}'s triple table must be ({k}, {k}, {k}) for its {k} keypoints, "
+                              f"got {np.shape(table)}")
+    return triples
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.distance import cdist
 
 from . import consistency_compiled as compiled
-from .consistency import ConsistencyParams, refine_pairs, triple_tables
+from .consistency import ConsistencyParams, Tables, refine_pairs, triple_tables
 from .errors import SolverError
 from .iqp import IQPProblem, IQPSolution, candidate_mask
 from .orientation import triple_orientation
@@ -601,7 +601,8 @@ def _check_inputs(geo: NDArray[np.float64], point: NDArray[np.float64], region: 
 def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: ArrayLike,
                 geo_t: ArrayLike, point_s: ArrayLike, point_t: ArrayLike, region_s: ArrayLike,
                 region_t: ArrayLike, solve: SolveFn, weights: MatchWeights, *,
-                frames_s: Frames | None = None, frames_t: Frames | None = None) -> KeypointMatches:
+                frames_s: Frames | None = None, frames_t: Frames | None = None,
+                triples: Tables | None = None) -> KeypointMatches:
     """Algorithm 2: match two decomposition trees from the roots down.
 
     Two internal nodes: the IQP of Eq. 10 over their children, then recurse into each matched
@@ -627,6 +628,9 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
     frames_s, frames_t : Frames, optional
         Orientation frames of the source's and the target's keypoints; the orientation terms
         (``weights.orientation_weight``) need both.
+    triples : (table_s, table_t), optional
+        The two shapes' triple tables (:attr:`hiercorr.prepared.PreparedShape.triples`), when
+        already computed; else computed from the frames.
 
     Returns
     -------
@@ -648,7 +652,7 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
     log_ = _SolveLog(solve)
     # every triple orientation of each shape, once: the IQPs' orientation terms and the
     # consistency step read them (issue 13)
-    tables = (triple_tables(frames_s, frames_t)
+    tables = (triple_tables(frames_s, frames_t, triples)
               if weights.orientation_weight > 0 or weights.consistency is not None else None)
     parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], int]] = []
     none = np.zeros(0, dtype=np.int64)
@@ -708,7 +712,7 @@ def match_trees(tree_s: DecompositionTree, tree_t: DecompositionTree, geo_s: Arr
 
 def match_flat(geo_s: ArrayLike, geo_t: ArrayLike, point_s: ArrayLike, point_t: ArrayLike,
                solve: SolveFn, weights: MatchWeights, *, frames_s: Frames | None = None,
-               frames_t: Frames | None = None) -> KeypointMatches:
+               frames_t: Frames | None = None, triples: Tables | None = None) -> KeypointMatches:
     """The flat baseline: one IQP of Eq. 13 over all keypoints of both shapes.
 
     Parameters
@@ -724,6 +728,8 @@ def match_flat(geo_s: ArrayLike, geo_t: ArrayLike, point_s: ArrayLike, point_t: 
         ``max_distortion`` and ``consistency`` are used.
     frames_s, frames_t : Frames, optional
         Orientation frames, used by the consistency step.
+    triples : (table_s, table_t), optional
+        Their triple tables when already computed, as for :func:`match_trees`.
 
     Returns
     -------
@@ -740,5 +746,5 @@ def match_flat(geo_s: ArrayLike, geo_t: ArrayLike, point_s: ArrayLike, point_t: 
         return _result([], gs, gt, weights, log_)
     s, t, c = _leaf_pairs(np.arange(gs.shape[0]), np.arange(gt.shape[0]), gs, gt, ps, pt, weights,
                           scale, log_, "whole shapes")
-    tables = triple_tables(frames_s, frames_t) if weights.consistency is not None else None
+    tables = triple_tables(frames_s, frames_t, triples) if weights.consistency is not None else None
     return _result([(s, t, c, 0)], gs, gt, weights, log_, (frames_s, frames_t), tables, (ps, pt), scale)

@@ -145,7 +145,9 @@ class Pipeline:
     # -- preparation ---------------------------------------------------------------------------
     def prepare(self, mesh: MeshLike) -> PreparedShape:
         """Do all per-shape work: clean, simplify, scale, spectrum, keypoints, geodesics,
-        density filter, descriptors and the decomposition tree.
+        density filter, descriptors and the decomposition tree (saved in the cache when there is
+        one), and the keypoints' triple orientations (:attr:`PreparedShape.triples`, kept in
+        memory only).
 
         Parameters
         ----------
@@ -166,6 +168,11 @@ class Pipeline:
         PreparedShapeError
             If a prepared shape was made by another version or configuration.
         """
+        shape = self._prepared(mesh)
+        shape.triples  # noqa: B018 - the keypoints' triple orientations: per-shape work, not a match's
+        return shape
+
+    def _prepared(self, mesh: MeshLike) -> PreparedShape:
         if isinstance(mesh, PreparedShape):
             self._check_prepared(mesh, "the given prepared shape")
             return mesh

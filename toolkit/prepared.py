@@ -159,6 +159,24 @@ class PreparedShape:
         """True when the orientation frames (``directions``, ``normals``) are present."""
         return self.directions is not None
 
+    @functools.cached_property
+    def triples(self) -> NDArray[np.float64] | None:
+        """(k, k, k) float64, read-only: every triple orientation of the keypoints
+        (:func:`hiercorr.orientation.triple_table` of :attr:`directions` and :attr:`normals`),
+        which the matchers' orientation terms and consistency step read; None without frames.
+
+        A function of this shape alone: computed once, on first use (about 5 ms and 8 x k^3
+        bytes, 8 MB at 100 keypoints), kept with the shape and not saved.
+        :meth:`hiercorr.Pipeline.prepare` computes it, so that no match pays it (issue 13).
+        """
+        if self.directions is None or self.normals is None:
+            return None
+        from .orientation import triple_table
+
+        table = triple_table(self.directions, self.normals)
+        table.flags.writeable = False
+        return table
+
     @property
     def keypoint_vertices_original(self) -> NDArray[np.int64]:
         """(k,) int64: the keypoints as vertex indices of the original mesh."""

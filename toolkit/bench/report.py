@@ -48,6 +48,11 @@ def _mean(values: Iterable[float | None]) -> float:
     return float(np.mean(vals)) if vals else float("nan")
 
 
+def _median(values: Iterable[float | None]) -> float:
+    vals = [v for v in values if v is not None and v == v]
+    return float(np.median(vals)) if vals else float("nan")
+
+
 def _total(values: Iterable[float | None]) -> float:
     """Sum of the known values (0 when none): the refiners' basis is paid once per shape, by
     whichever pair needs it first, so its cost is a total, not a per-pair mean."""
@@ -61,17 +66,21 @@ def _cell(rows, bound, key):
 
 
 def table_by_method(rows: Sequence[dict[str, Any]], key: str = "error_normalised") -> tuple[list[str], list[list[Any]]]:
-    """Table 1: mean error per method by cumulative strength, with M and matching time."""
+    """Table 1: mean error per method by cumulative strength, with M and the matching time (mean
+    and median over the pairs: a pair that loads a compiled kernel's cache first, or a rare large
+    IQP, moves the mean)."""
     cols = strength_columns(rows)
     dense_key = "dense_error_normalised" if key == "error_normalised" else "dense_error"
-    header = ["method", *[c for c, _ in cols], "dense (all)", "M", "matching s", "refine s", "failed"]
+    header = ["method", *[c for c, _ in cols], "dense (all)", "M", "matching s", "median matching s", "refine s",
+              "failed"]
     body = []
     for method in sorted({r["method"] for r in rows}):
         mine = [r for r in rows if r["method"] == method]
         ok = [r for r in mine if r.get("status") == "ok"]
         body.append([method, *[_cell(mine, b, key) for _, b in cols], _cell(mine, math.inf, dense_key),
                      _mean(r.get("M") for r in ok), _mean(r.get("matching") for r in ok),
-                     _mean(r.get("refine") for r in ok), len(mine) - len(ok)])
+                     _median(r.get("matching") for r in ok), _mean(r.get("refine") for r in ok),
+                     len(mine) - len(ok)])
     return header, body
 
 
@@ -167,7 +176,7 @@ def write_reports(rows: Sequence[dict[str, Any]], out: Path) -> list[Path]:
     written = [atomic_write_text(out / "results.csv", _csv(COLUMNS, [[_flat(r)[c] for c in COLUMNS] for r in rows]), force=True)]
     doc = ["# Benchmark summary\n", "Mean geodesic error divided by sqrt(area of the null shape), "
            "by cumulative strength (Table 1 of the paper), with the mean number of correspondences M "
-           "and the mean matching time.\n"]
+           "and the matching time a pair (mean and median).\n"]
     for key, label in (("error_normalised", "normalised"), ("error", "mesh units")):
         h, b = table_by_method(rows, key)
         doc += [f"\n## Table 1 ({label})\n\n", markdown(h, b)]
