@@ -169,6 +169,12 @@ class HierarchicalMatcher:
                       self.trust_geodesic, self.trust_orientation)
         check_bool(self.name, "seed_search", self.seed_search)
 
+    @property
+    def reads_triples(self) -> bool:
+        """Whether matching reads the shapes' triple tables (orientation terms or the
+        consistency step): :meth:`hiercorr.Pipeline.prepare` then computes them up front."""
+        return self.orientation_weight > 0 or self.consistency
+
     def weights(self) -> MatchWeights:
         """The parameters as :class:`hiercorr.matching.MatchWeights`."""
         return MatchWeights(alpha=self.alpha, beta=self.beta, gamma=self.gamma,
@@ -196,7 +202,8 @@ class HierarchicalMatcher:
                                source.point_descriptors.values, target.point_descriptors.values,
                                source.region_descriptors.values, target.region_descriptors.values,
                                solver.solve, self.weights(), frames_s=_frames(source),
-                               frames_t=_frames(target), triples=_triples(source, target))
+                               frames_t=_frames(target),
+                               triples=_triples(source, target) if self.reads_triples else None)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -244,6 +251,11 @@ class FlatMatcher:
                       self.trust_geodesic, self.trust_orientation)
         check_bool(self.name, "seed_search", self.seed_search)
 
+    @property
+    def reads_triples(self) -> bool:
+        """Whether matching reads the shapes' triple tables (the consistency step)."""
+        return self.consistency
+
     def match(self, source: "PreparedShape", target: "PreparedShape",
               solver: "IQPSolver") -> KeypointMatches:
         """Match all keypoints of ``source`` against all keypoints of ``target`` at once."""
@@ -256,7 +268,8 @@ class FlatMatcher:
         with _one_thread():
             return match_flat(source.geodesics, target.geodesics, source.point_descriptors.values,
                               target.point_descriptors.values, solver.solve, w, frames_s=_frames(source),
-                              frames_t=_frames(target), triples=_triples(source, target))
+                              frames_t=_frames(target),
+                              triples=_triples(source, target) if self.reads_triples else None)
 
 
 @hookimpl

@@ -244,3 +244,20 @@ def test_prepared_shape_triples_are_its_table_computed_by_prepare(tmp_path):
     frames = (shape.directions, shape.normals)
     with pytest.raises(SolverError, match=r"source's triple table must be"):
         triple_tables(frames, frames, (tab[:-1, :-1, :-1], tab))
+
+
+def test_prepare_skips_the_triples_for_a_matcher_that_never_reads_them():
+    from hiercorr.bench.demo import demo_pair
+    from hiercorr.pipeline import Pipeline
+
+    base = {"preprocess": {"target_vertices": 2000}, "spectrum": {"n_eigenpairs": 30},
+            "keypoints": {"n_points": 30}, "refine": "none"}
+    paper = Pipeline({**base, "matching": {"orientation_weight": 0.0, "consistency": False}})
+    assert not paper.plugin("matching").reads_triples
+    pair = demo_pair(resolution=2000)
+    a, b = paper.prepare(pair.source), paper.prepare(pair.target)
+    assert a.has_orientation and "triples" not in a.__dict__
+    paper.match(a, b)
+    assert "triples" not in a.__dict__ and "triples" not in b.__dict__  # nor did its match
+    flat = Pipeline({**base, "matching": {"use": "flat"}})
+    assert flat.plugin("matching").reads_triples and "triples" in flat.prepare(a).__dict__

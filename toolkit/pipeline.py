@@ -146,8 +146,8 @@ class Pipeline:
     def prepare(self, mesh: MeshLike) -> PreparedShape:
         """Do all per-shape work: clean, simplify, scale, spectrum, keypoints, geodesics,
         density filter, descriptors and the decomposition tree (saved in the cache when there is
-        one), and the keypoints' triple orientations (:attr:`PreparedShape.triples`, kept in
-        memory only).
+        one), and, for a matcher that reads them (its ``reads_triples``), the keypoints' triple
+        orientations (:attr:`PreparedShape.triples`, kept in memory only).
 
         Parameters
         ----------
@@ -169,7 +169,8 @@ class Pipeline:
             If a prepared shape was made by another version or configuration.
         """
         shape = self._prepared(mesh)
-        shape.triples  # noqa: B018 - the keypoints' triple orientations: per-shape work, not a match's
+        if getattr(self.plugin("matching"), "reads_triples", False):
+            shape.triples  # noqa: B018 - the keypoints' triple orientations: per-shape work, not a match's
         return shape
 
     def _prepared(self, mesh: MeshLike) -> PreparedShape:
