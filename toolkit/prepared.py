@@ -167,7 +167,8 @@ class PreparedShape:
 
         A function of this shape alone: computed once, on first use (about 5 ms and 8 x k^3
         bytes, 8 MB at 100 keypoints), kept with the shape and not saved.
-        :meth:`hiercorr.Pipeline.prepare` computes it, so that no match pays it (issue 13).
+        :meth:`hiercorr.Pipeline.prepare` computes it when the configured matcher reads it
+        (``reads_triples``), so that no match pays it (issue 13).
         """
         if self.directions is None or self.normals is None:
             return None
