@@ -1,7 +1,10 @@
 """The consistency step as main had it before issue 13's fifth part (commit b131dd6), kept verbatim
 (docstrings dropped) as the reference that ``tests/test_consistency_compiled.py`` pins the
 rewritten step to, bit for bit, and that ``benchmarks/bench_matching.py --consistency-ab`` times
-the rewritten step against. Not part of the library: do not import it from ``hiercorr``."""
+the rewritten step against. Not part of the library: do not import it from ``hiercorr``.
+One change since: its triple table is made exactly antisymmetric from main's entries at
+``x < y < z`` (:func:`hiercorr.orientation.symmetric_mean`), as the library's has been since the
+eighth session (the step reads a triple's value from one ordering of it)."""
 
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
 from hiercorr.consistency import ConsistencyParams
 from hiercorr.errors import SolverError
+from hiercorr.orientation import symmetric_mean
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +33,7 @@ def triple_table(directions: ArrayLike, normals: ArrayLike) -> NDArray[np.float6
     t = o + o.transpose(2, 0, 1)  # o_x(y, z) + o_y(z, x)
     t += o.transpose(1, 2, 0)  # + o_z(x, y)
     t /= 3.0
-    return t
+    return symmetric_mean(t)  # the eighth session's table: exactly antisymmetric (main's entries at x < y < z)
 
 
 def triple_tables(frames_s: Frames | None, frames_t: Frames | None, triples: Tables | None = None) -> Tables | None:

@@ -89,12 +89,32 @@ def _equal(a, b) -> None:
         np.testing.assert_array_equal(x, y)  # equal, NaN where NaN
 
 
-def test_triple_table_is_mains_to_the_bit(pair):
+def test_triple_table_is_mains_at_sorted_triples_and_exactly_antisymmetric(pair, monkeypatch):
+    i = np.arange(K)
+    sorted_ = (i[:, None, None] < i[None, :, None]) & (i[None, :, None] < i[None, None, :])
+    repeat = (i[:, None, None] == i[None, :, None]) | (i[None, :, None] == i[None, None, :]) | \
+        (i[:, None, None] == i[None, None, :])
     for frames in pair[2:4]:
-        _equal([triple_table(*frames)], [ref_table(*frames)])
-        if compiled.available():
-            o = np.random.default_rng(1).normal(size=(7, 7, 7))
-            _equal([compiled.cyclic_mean(o)], [(o + o.transpose(2, 0, 1) + o.transpose(1, 2, 0)) / 3.0])
+        g, n = frames
+        o = np.matmul(g, np.cross(g, n[:, None, :]).transpose(0, 2, 1))
+        mains = (o + o.transpose(2, 0, 1) + o.transpose(1, 2, 0)) / 3.0
+        tab = triple_table(*frames)
+        _equal([tab[sorted_]], [mains[sorted_]])  # main's bits where x < y < z
+        _equal([tab], [tab.transpose(1, 2, 0)])  # cyclic, to the bit
+        _equal([tab], [-tab.transpose(0, 2, 1)])  # antisymmetric, to the bit
+        assert np.all(tab[repeat] == 0.0)
+        _equal([tab], [ref_table(*frames)])
+        np.testing.assert_allclose(tab, mains, atol=1e-14)  # elsewhere main's to rounding
+        if compiled.available():  # numba's kernel and the numpy expression: the same numbers
+            with monkeypatch.context() as mp:
+                mp.setattr(compiled, "available", lambda: False)
+                _equal([tab], [triple_table(*frames)])
+    if compiled.available():
+        o = np.random.default_rng(1).normal(size=(7, 7, 7))
+        mean = (o + o.transpose(2, 0, 1) + o.transpose(1, 2, 0)) / 3.0
+        from hiercorr.orientation import symmetric_mean
+
+        _equal([compiled.cyclic_mean(o)], [symmetric_mean(mean)])
 
 
 @pytest.mark.parametrize("quantile", [0.5, 0.25, 0.8, 1.0, 0.0])

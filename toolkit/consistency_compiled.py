@@ -11,12 +11,15 @@ answers do not depend on whether numba is there: :mod:`hiercorr.consistency` cal
 * :func:`consensus` is ``pair_consensus``'s two quantiles: of ``|g_s[s_k, s_l] - g_t[t_k, t_l]|``
   over ``l != k`` and of ``|T_s(s_k, s_l, s_l') - T_t(t_k, t_l, t_l')|`` over ``l < l'`` both
   ``!= k``, with numpy's default (``"linear"``) quantile rule written out (a selection per row
-  instead of ``np.quantile``'s partition along a strided axis);
+  instead of ``np.quantile``'s partition along a strided axis); each triple's distortion is read
+  once and given to its three pairs, which the tables' exact antisymmetry makes the same numbers
+  (eighth session: a third of the reads);
 * :func:`agreement_products` is ``_orientation_agreement``'s ``T_s T_t`` over the triples
   ``i < j < k`` in lexicographic order (numpy takes their mean, so the sum's order is numpy's);
 * :func:`cyclic_mean` is :func:`hiercorr.orientation.triple_table`'s mean of the three views,
-  ``(o[x, y, z] + o[y, z, x] + o[z, x, y]) / 3`` summed left to right as numpy does, without
-  its two transposed temporaries (1.6-1.9 ms against 2.3-3.5 ms at k = 94);
+  ``(o[x, y, z] + o[y, z, x] + o[z, x, y]) / 3`` summed left to right as numpy does, at
+  ``x < y < z``, and written to the five other orderings with their signs
+  (:func:`hiercorr.orientation.symmetric_mean`), without numpy's temporaries;
 * :func:`seed_matrices` is ``consistent_seeds``' compatibility matrix and its pairwise test;
 * :func:`rematch_orientation` is ``rematch_costs``'s ``(n, m, p)`` distortions against pairs of
   the nearest anchors (numpy takes the mean over ``p``);
@@ -208,20 +211,28 @@ def _consensus(gs: NDArray[np.float64], gt: NDArray[np.float64], tab_s: NDArray[
                     c += 1
             geo[k] = np.nan if nan else _quantile_of(buf, c, q)  # numpy: NaN for a row with one
     if m >= 3 and with_orientation:
+        # each triple of pairs once (the tables are exactly antisymmetric, so a triple's
+        # distortion is the same from each of its three pairs): a third of the table reads
+        per = (m - 1) * (m - 2) // 2
+        vals = np.empty((m, per))
+        cnt = np.zeros(m, np.int64)
+        bad = np.zeros(m, np.bool_)
+        for a in range(m):
+            sa, ta = s[a], t[a]
+            for b in range(a + 1, m):
+                sb, tb = s[b], t[b]
+                for c in range(b + 1, m):
+                    v = abs(tab_s[sa, sb, s[c]] - tab_t[ta, tb, t[c]])
+                    vals[a, cnt[a]] = v
+                    cnt[a] += 1
+                    vals[b, cnt[b]] = v
+                    cnt[b] += 1
+                    vals[c, cnt[c]] = v
+                    cnt[c] += 1
+                    if v != v:
+                        bad[a] = bad[b] = bad[c] = True
         for k in range(m):
-            sk, tk = s[k], t[k]
-            c = 0
-            nan = False
-            for l in range(m):
-                if l == k:
-                    continue
-                for l2 in range(l + 1, m):
-                    if l2 != k:
-                        v = abs(tab_s[sk, s[l], s[l2]] - tab_t[tk, t[l], t[l2]])
-                        nan |= v != v
-                        buf[c] = v
-                        c += 1
-            ori[k] = np.nan if nan else _quantile_of(buf, c, q)
+            ori[k] = np.nan if bad[k] else _quantile_of(vals[k], per, q)
     return geo, ori
 
 
@@ -311,15 +322,24 @@ def seed_matrices(gs: NDArray[np.float64], gt: NDArray[np.float64], cs: NDArray[
 def _cyclic_mean(o: NDArray[np.float64], t: NDArray[np.float64]) -> None:
     k = o.shape[0]
     for x in range(k):
-        for y in range(k):
-            for z in range(k):
-                t[x, y, z] = ((o[x, y, z] + o[y, z, x]) + o[z, x, y]) / 3.0
+        for y in range(x + 1, k):
+            for z in range(y + 1, k):
+                v = ((o[x, y, z] + o[y, z, x]) + o[z, x, y]) / 3.0
+                t[x, y, z] = v
+                t[y, z, x] = v
+                t[z, x, y] = v
+                t[x, z, y] = -v
+                t[z, y, x] = -v
+                t[y, x, z] = -v
 
 
 def cyclic_mean(o: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(o + o.transpose(2, 0, 1) + o.transpose(1, 2, 0)) / 3`` of a (k, k, k) array (the same bits)."""
+    """The triple table of ``o`` (k, k, k): at ``x < y < z`` the mean of the three views summed
+    left to right, ``((o[x, y, z] + o[y, z, x]) + o[z, x, y]) / 3``; its cyclic shifts the same
+    value and its transpositions the negation, exactly; 0 where an index repeats
+    (:func:`hiercorr.orientation.symmetric_mean` in numpy, the same bits)."""
     o = np.ascontiguousarray(o, dtype=np.float64)
-    t = np.empty_like(o)  # numpy's allocation (numba's own is slower to page in at 7 MB)
+    t = np.zeros_like(o)  # numpy's allocation (numba's own is slower to page in at 7 MB)
     _cyclic_mean(o, t)
     return t
 

@@ -35,6 +35,7 @@ __all__ = [
     "pair_orientation",
     "triple_orientation",
     "triple_table",
+    "symmetric_mean",
     "orientation_channels",
     "MAP_NEIGHBOURS",
     "sample_triangles",
@@ -259,9 +260,11 @@ def triple_table(directions: ArrayLike, normals: ArrayLike) -> NDArray[np.float6
     """Every triple orientation of k keypoints at once: ``table[x, y, z] = T(x, y, z)``.
 
     The same numbers as :func:`triple_orientation` (to rounding), as one batched product
-    ``o_p(q, q') = g[p, q] . (g[p, q'] x n_p)`` and two transposes, so that code that reads
-    many triples (the consistency step, the IQP channels) pays one table instead of many
-    small cross products.
+    ``o_p(q, q') = g[p, q] . (g[p, q'] x n_p)`` and the mean of its three views at every
+    ``x < y < z``, so that code that reads many triples (the consistency step, the IQP
+    channels) pays one table instead of many small cross products. The other orderings of a
+    triple are set from that one (:func:`symmetric_mean`), so the table is antisymmetric to
+    the bit and a reader may take a triple's value from any ordering of it.
 
     Parameters
     ----------
@@ -272,7 +275,8 @@ def triple_table(directions: ArrayLike, normals: ArrayLike) -> NDArray[np.float6
     Returns
     -------
     (k, k, k) float64
-        Antisymmetric under swapping any two indices, invariant under a cyclic shift.
+        Antisymmetric under swapping any two indices, invariant under a cyclic shift (exactly);
+        0 where an index repeats.
     """
     g = np.asarray(directions, dtype=np.float64)
     n = np.asarray(normals, dtype=np.float64)
@@ -280,11 +284,22 @@ def triple_table(directions: ArrayLike, normals: ArrayLike) -> NDArray[np.float6
     from . import consistency_compiled as compiled  # numba only where a table is made
 
     if o.ndim == 3 and o.shape[0] == o.shape[1] == o.shape[2] and compiled.available():
-        return compiled.cyclic_mean(o)  # the same sums in one pass (issue 13, fifth part)
+        return compiled.cyclic_mean(o)  # the same numbers in one pass (issue 13, fifth part)
     t = o + o.transpose(2, 0, 1)  # o_x(y, z) + o_y(z, x)
     t += o.transpose(1, 2, 0)  # + o_z(x, y)
     t /= 3.0
-    return t
+    return symmetric_mean(t)
+
+
+def symmetric_mean(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``t`` (k, k, k) made exactly antisymmetric from its entries at ``x < y < z``: those kept,
+    their cyclic shifts equal to them, their transpositions their negation, 0 where an index
+    repeats. (The three views' mean is antisymmetric only to rounding; a table that is so to the
+    bit lets a reader take a triple's value from any of its orderings.)"""
+    i = np.arange(t.shape[0])
+    u = np.where((i[:, None, None] < i[None, :, None]) & (i[None, :, None] < i[None, None, :]), t, 0.0)
+    u = u + u.transpose(1, 2, 0) + u.transpose(2, 0, 1)  # one nonzero term an entry: exact
+    return u - u.transpose(0, 2, 1)
 
 
 def orientation_channels(directions: ArrayLike, normals: ArrayLike, refs: ArrayLike,
