@@ -273,3 +273,27 @@ def test_row_distances_are_numpys_norms(d):
     if d:
         x[2, 0], y[4, d - 1] = np.nan, np.inf
     _equal([compiled.row_distances(x, y)], [np.linalg.norm(x[:, None, :] - y[None, :, :], axis=2)])
+
+
+@pytest.mark.skipif(not compiled.available(), reason="numba not available")
+@pytest.mark.parametrize("quantile", [0.5, 0.8])
+def test_consensus_reads_each_triple_once_or_row_by_row_alike(pair, quantile):
+    """Up to ONCE_UP_TO pairs the consensus reads each triple once for its three pairs; above,
+    row by row: on exactly antisymmetric tables the same numbers (a NaN row too)."""
+    geo_s, geo_t, frames_s, frames_t, *_ = pair
+    tab_s, tab_t = triple_table(*frames_s), triple_table(*frames_t)
+    assert compiled.ONCE_UP_TO >= 100  # a whole 100-keypoint match takes the fast path
+    for m in (3, 17, K):
+        s, t = _matcher_pairs(m, m, m // 4)
+        s, t = s.astype(np.int64), t.astype(np.int64)
+        once = compiled._consensus(geo_s, geo_t, tab_s, tab_t, s, t, quantile, True, 10_000)
+        rows = compiled._consensus(geo_s, geo_t, tab_s, tab_t, s, t, quantile, True, 0)
+        _equal(once, rows)
+    broken = tab_t.copy()
+    a, b, c = t[1], t[2], t[3]
+    for i, j, k in ((a, b, c), (b, c, a), (c, a, b), (a, c, b), (c, b, a), (b, a, c)):
+        broken[i, j, k] = np.nan  # a broken triple, in every ordering
+    geo, ori = compiled._consensus(geo_s, geo_t, tab_s, broken, s, t, quantile, True, 10_000)
+    assert np.isnan(ori[[1, 2, 3]]).all() and not np.isnan(np.delete(ori, [1, 2, 3])).any()
+    _equal(compiled._consensus(geo_s, geo_t, tab_s, broken, s, t, quantile, True, 10_000),
+           compiled._consensus(geo_s, geo_t, tab_s, broken, s, t, quantile, True, 0))

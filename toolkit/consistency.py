@@ -90,8 +90,9 @@ def _table(frames: Frames) -> NDArray[np.float64]:
 
 def triple_tables(frames_s: Frames | None, frames_t: Frames | None, triples: Tables | None = None) -> Tables | None:
     """The triple tables of both shapes (None without both frames): ``triples`` when given (a
-    prepared shape's :attr:`~hiercorr.prepared.PreparedShape.triples`), else computed once a
-    match and kept for the last :data:`TABLE_CACHE_SIZE` frames seen (read-only).
+    prepared shape's :attr:`~hiercorr.prepared.PreparedShape.triples`, or any tables as
+    :func:`hiercorr.orientation.triple_table` makes them, exactly antisymmetric), else computed
+    once a match and kept for the last :data:`TABLE_CACHE_SIZE` frames seen (read-only).
 
     Raises
     ------
@@ -177,7 +178,8 @@ def pair_consensus(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, 
     quantile : float
         The quantile of the distortions taken (0.5: the median).
     triples : Tables, optional
-        The frames' triple tables, if already computed (:func:`hiercorr.orientation.triple_table`).
+        The frames' triple tables, if already computed (:func:`hiercorr.orientation.triple_table`:
+        exactly antisymmetric, which the compiled path relies on to read each triple once).
 
     Returns
     -------

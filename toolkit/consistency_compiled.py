@@ -49,7 +49,7 @@ from ._pairwise import PAIRWISE_BLOCK
 from ._pairwise import pairwise_sum as _pairwise_sum
 
 __all__ = ["available", "disable", "consensus", "agreement_products", "rematch_orientation", "seed_matrices",
-           "cyclic_mean", "mean_abs_diff", "rematch_mean", "greedy", "row_distances", "PAIRWISE_BLOCK"]
+           "cyclic_mean", "mean_abs_diff", "rematch_mean", "greedy", "row_distances", "PAIRWISE_BLOCK", "ONCE_UP_TO"]
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +80,7 @@ def _warm() -> None:
     tab = np.zeros((4, 4, 4))
     idx = np.arange(4, dtype=np.int64)
     pick = np.zeros((4, 1), dtype=np.int64)
-    _consensus(g, g, tab, tab, idx, idx, 0.5, True)
+    _consensus(g, g, tab, tab, idx, idx, 0.5, True, ONCE_UP_TO)
     _agreement(tab, tab, idx, idx)
     _rematch(tab, tab, idx, idx, pick, pick, pick, pick)
     _seed_matrices(g, g, idx, idx, np.ones(4), 0.05)
@@ -194,7 +194,7 @@ def _quantile_of(buf: NDArray[np.float64], n: int, q: float) -> float:
 
 def _consensus(gs: NDArray[np.float64], gt: NDArray[np.float64], tab_s: NDArray[np.float64],
                tab_t: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64], q: float,
-               with_orientation: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+               with_orientation: bool, once_up_to: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     m = s.size
     geo = np.zeros(m)
     ori = np.zeros(m)
@@ -210,7 +210,22 @@ def _consensus(gs: NDArray[np.float64], gt: NDArray[np.float64], tab_s: NDArray[
                     buf[c] = v
                     c += 1
             geo[k] = np.nan if nan else _quantile_of(buf, c, q)  # numpy: NaN for a row with one
-    if m >= 3 and with_orientation:
+    if m >= 3 and with_orientation and m > once_up_to:  # row by row (no (m, per) buffer)
+        for k in range(m):
+            sk, tk = s[k], t[k]
+            c = 0
+            nan = False
+            for l in range(m):
+                if l == k:
+                    continue
+                for l2 in range(l + 1, m):
+                    if l2 != k:
+                        v = abs(tab_s[sk, s[l], s[l2]] - tab_t[tk, t[l], t[l2]])
+                        nan |= v != v
+                        buf[c] = v
+                        c += 1
+            ori[k] = np.nan if nan else _quantile_of(buf, c, q)
+    elif m >= 3 and with_orientation:
         # each triple of pairs once (the tables are exactly antisymmetric, so a triple's
         # distortion is the same from each of its three pairs): a third of the table reads
         per = (m - 1) * (m - 2) // 2
@@ -236,6 +251,13 @@ def _consensus(gs: NDArray[np.float64], gt: NDArray[np.float64], tab_s: NDArray[
     return geo, ori
 
 
+ONCE_UP_TO = 160
+"""Most pairs for which :func:`consensus` reads each triple once into an (M, (M-1)(M-2)/2)
+buffer (16 MB at 160 pairs); more pairs (a flat match of hundreds of keypoints) go row by row,
+each triple read from each of its pairs (the same numbers, three times the reads). Not an answer's
+constant: chosen by memory alone."""
+
+
 def consensus(gs: NDArray[np.float64], gt: NDArray[np.float64], tab_s: NDArray[np.float64] | None,
               tab_t: NDArray[np.float64] | None, s: NDArray[np.int64], t: NDArray[np.int64],
               q: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -245,7 +267,7 @@ def consensus(gs: NDArray[np.float64], gt: NDArray[np.float64], tab_s: NDArray[n
     if tab_s is None or tab_t is None:
         tab_s = tab_t = np.zeros((1, 1, 1))  # not read
     return _consensus(gs, gt, tab_s, tab_t, np.ascontiguousarray(s, dtype=np.int64),
-                      np.ascontiguousarray(t, dtype=np.int64), float(q), with_orientation)
+                      np.ascontiguousarray(t, dtype=np.int64), float(q), with_orientation, ONCE_UP_TO)
 
 
 def _agreement(tab_s: NDArray[np.float64], tab_t: NDArray[np.float64], s: NDArray[np.int64],
