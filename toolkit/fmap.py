@@ -174,8 +174,8 @@ def fit_functional_map(desc_a: NDArray[np.float64], desc_b: NDArray[np.float64],
     bt = np.swapaxes(b, -1, -2)
     gram = b @ bt                                    # (..., kb, kb)
     rhs = a @ bt                                     # (..., ka, kb)
-    trace = np.trace(gram, axis1=-2, axis2=-1) if gram.ndim == 3 else float(np.trace(gram))
-    ridge = 1e-9 * np.maximum(np.asarray(trace) / max(lb.size, 1), 1e-12)
+    trace = np.trace(gram, axis1=-2, axis2=-1)  # (...,): a scalar for one problem
+    ridge = 1e-9 * np.maximum(trace / max(lb.size, 1), 1e-12)
     diag = w_lap * (lb[None, :] - la[:, None]) ** 2 + np.asarray(ridge)[..., None, None]  # one system per row
     mats = gram[..., None, :, :] + diag[..., :, :, None] * np.eye(lb.size)
     sol = np.linalg.solve(mats, rhs[..., None])[..., 0]  # symmetric: c mat = rhs <=> mat c^T = rhs^T

@@ -43,20 +43,25 @@ def strength_columns(rows: Sequence[dict[str, Any]]) -> list[tuple[str, float]]:
     return cols + [("all", math.inf)]
 
 
+def _known(values: Iterable[float | None]) -> list[float]:
+    """The values that were measured (neither None nor NaN)."""
+    return [v for v in values if v is not None and v == v]
+
+
 def _mean(values: Iterable[float | None]) -> float:
-    vals = [v for v in values if v is not None and v == v]
+    vals = _known(values)
     return float(np.mean(vals)) if vals else float("nan")
 
 
 def _median(values: Iterable[float | None]) -> float:
-    vals = [v for v in values if v is not None and v == v]
+    vals = _known(values)
     return float(np.median(vals)) if vals else float("nan")
 
 
 def _total(values: Iterable[float | None]) -> float:
     """Sum of the known values (0 when none): the refiners' basis is paid once per shape, by
     whichever pair needs it first, so its cost is a total, not a per-pair mean."""
-    return float(sum(v for v in values if v is not None and v == v))
+    return float(sum(_known(values)))
 
 
 def _cell(rows, bound, key):
