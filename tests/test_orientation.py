@@ -231,6 +231,8 @@ def test_prepared_shape_triples_are_its_table_computed_by_prepare(tmp_path):
     again = PreparedShape.load(shape.save(tmp_path / "s.npz"))  # not saved: computed on first use
     assert "triples" not in again.__dict__
     np.testing.assert_array_equal(again.triples, tab)
+    fresh = PreparedShape.load(tmp_path / "s.npz")
+    assert "triples" not in pipe.prepare(fresh, for_matching=False).__dict__  # a prepare-only job
     assert "triples" in pipe.prepare(again).__dict__
     assert replace(shape, directions=None, normals=None).triples is None
     # the matcher reads the shapes' tables (a loaded shape's on first use); the same pairs

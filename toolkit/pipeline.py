@@ -143,7 +143,7 @@ class Pipeline:
         return out
 
     # -- preparation ---------------------------------------------------------------------------
-    def prepare(self, mesh: MeshLike) -> PreparedShape:
+    def prepare(self, mesh: MeshLike, *, for_matching: bool = True) -> PreparedShape:
         """Do all per-shape work: clean, simplify, scale, spectrum, keypoints, geodesics,
         density filter, descriptors and the decomposition tree (saved in the cache when there is
         one), and, for a matcher that reads them (its ``reads_triples``), the keypoints' triple
@@ -154,6 +154,10 @@ class Pipeline:
         mesh : Mesh, PreparedShape, or path
             A mesh file (any format :func:`hiercorr.meshfiles.read_mesh` reads), a saved prepared
             shape (``.npz``), or a mesh in memory (never modified).
+        for_matching : bool
+            False: only the work that is saved (a job that prepares into the cache or a file, or
+            looks at the tree): the triple table, which is not saved, is left to the first
+            match that reads it.
 
         Returns
         -------
@@ -169,7 +173,7 @@ class Pipeline:
             If a prepared shape was made by another version or configuration.
         """
         shape = self._prepared(mesh)
-        if getattr(self.plugin("matching"), "reads_triples", False):
+        if for_matching and getattr(self.plugin("matching"), "reads_triples", False):
             shape.triples  # noqa: B018 - the keypoints' triple orientations: per-shape work, not a match's
         return shape
 

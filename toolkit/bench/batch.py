@@ -92,7 +92,7 @@ def prepare_task(args: tuple[dict[str, Any], str, str]) -> dict[str, Any]:
     config, cache, mesh_path = args
     t0 = time.perf_counter()
     try:
-        Pipeline(config, cache_dir=cache).prepare(mesh_path)
+        Pipeline(config, cache_dir=cache).prepare(mesh_path, for_matching=False)  # into the cache only
         return {"mesh": mesh_path, "status": "ok", "seconds": time.perf_counter() - t0}
     except HiercorrError as exc:
         return {"mesh": mesh_path, "status": "failed", "message": f"{type(exc).__name__}: {exc}"}

@@ -81,7 +81,7 @@ def cmd_prepare(args: argparse.Namespace) -> int:
     if out.suffix != ".npz":
         raise UsageError(f"the prepared shape is written as .npz, got {out.name!r}")
     check_writable(out, args.force)
-    shape = _pipeline(args).prepare(args.mesh)
+    shape = _pipeline(args).prepare(args.mesh, for_matching=False)
     shape.save(out)
     _say(f"prepared {args.mesh}: {shape.mesh.n_vertices} working vertices, "
          f"{len(shape.keypoints)} of {shape.n_detected} keypoints kept, "
@@ -185,7 +185,7 @@ def _draw(args, a, b, result, report) -> None:
 
 
 def cmd_tree(args: argparse.Namespace) -> int:
-    shape = _pipeline(args).prepare(args.mesh)
+    shape = _pipeline(args).prepare(args.mesh, for_matching=False)
     _out(f"{args.mesh}: {len(shape.keypoints)} keypoints, {len(shape.tree)} nodes")
     _out(shape.tree.summary())
     return 0
@@ -220,7 +220,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 def cmd_show_tree(args: argparse.Namespace) -> int:
     from hiercorr.viz.plotting import render_tree
 
-    shape = _pipeline(args).prepare(args.mesh)
+    shape = _pipeline(args).prepare(args.mesh, for_matching=False)
     path = render_tree(shape.mesh, shape.tree, shape.keypoints.indices, args.output, force=args.force)
     _say(f"wrote {path}")
     return 0
