@@ -12,10 +12,10 @@ from typing import TYPE_CHECKING, ClassVar
 
 from threadpoolctl import ThreadpoolController
 
-from hiercorr.consistency import ConsistencyParams, Tables
+from hiercorr.consistency import CHOICES, ConsistencyParams, Tables
 from hiercorr.hookspecs import hookimpl
 from hiercorr.matching import Frames, MatchWeights, match_flat, match_trees
-from hiercorr.params import check_bool, check_float, check_int
+from hiercorr.params import check_bool, check_choice, check_float, check_int
 from hiercorr.results import KeypointMatches
 
 if TYPE_CHECKING:
@@ -62,10 +62,11 @@ def _triples(source: "PreparedShape", target: "PreparedShape") -> Tables | None:
 
 
 def _consistency(on: bool, trust_geodesic: float, trust_orientation: float,
-                 seed_search: bool) -> ConsistencyParams | None:
+                 seed_search: bool, hypothesis_choice: str) -> ConsistencyParams | None:
     if not on:
         return None
-    return ConsistencyParams(max_geodesic=trust_geodesic, max_orientation=trust_orientation, seeds=seed_search)
+    return ConsistencyParams(max_geodesic=trust_geodesic, max_orientation=trust_orientation, seeds=seed_search,
+                             choice=hypothesis_choice)
 
 
 
@@ -134,6 +135,12 @@ class HierarchicalMatcher:
         Find the trusted pairs by spectral matching over the matcher's pairs and each
         keypoint's nearest targets by descriptor (:func:`hiercorr.consistency.consistent_seeds`);
         False trusts the matcher's pairs that agree with the others.
+    hypothesis_choice : {"size", "margin"}
+        Which of the consistency step's grown answers (from the matcher's pairs, from the seeds)
+        is kept: "size" the one with more pairs; "margin" the larger sum of its pairs' margins
+        within the two tolerances (an MSAC score: how many pairs and how well each fits; lower
+        sparse errors, the dense maps no better: for sparse correspondences, ``refine = "none"``;
+        :attr:`hiercorr.consistency.ConsistencyParams.choice`).
     """
 
     name: ClassVar[str] = "hierarchical"
@@ -154,6 +161,7 @@ class HierarchicalMatcher:
     trust_geodesic: float = 0.05
     trust_orientation: float = 0.3
     seed_search: bool = True
+    hypothesis_choice: str = "size"
 
     def __post_init__(self) -> None:
         check_float(self.name, "anchor_weight", self.anchor_weight, low=0.0)
@@ -168,6 +176,7 @@ class HierarchicalMatcher:
                       self.normalize_descriptors, self.max_distortion, self.consistency,
                       self.trust_geodesic, self.trust_orientation)
         check_bool(self.name, "seed_search", self.seed_search)
+        check_choice(self.name, "hypothesis_choice", self.hypothesis_choice, CHOICES)
 
     @property
     def reads_triples(self) -> bool:
@@ -186,7 +195,8 @@ class HierarchicalMatcher:
                             orientation_weight=self.orientation_weight,
                             n_references=self.n_references,
                             consistency=_consistency(self.consistency, self.trust_geodesic,
-                                                     self.trust_orientation, self.seed_search))
+                                                     self.trust_orientation, self.seed_search,
+                                                     self.hypothesis_choice))
 
     def match(self, source: "PreparedShape", target: "PreparedShape",
               solver: "IQPSolver") -> KeypointMatches:
@@ -232,6 +242,8 @@ class FlatMatcher:
         Orientation tolerance of the consistency step, as for ``hierarchical``.
     seed_search : bool
         Spectral seed search of the consistency step, as for ``hierarchical``.
+    hypothesis_choice : {"size", "margin"}
+        How the consistency step picks its answer, as for ``hierarchical``.
     """
 
     name: ClassVar[str] = "flat"
@@ -244,12 +256,14 @@ class FlatMatcher:
     trust_geodesic: float = 0.05
     trust_orientation: float = 0.3
     seed_search: bool = True
+    hypothesis_choice: str = "size"
 
     def __post_init__(self) -> None:
         _check_common(self.name, self.leaf_alpha, self.leaf_beta, self.n_candidates,
                       self.normalize_descriptors, self.max_distortion, self.consistency,
                       self.trust_geodesic, self.trust_orientation)
         check_bool(self.name, "seed_search", self.seed_search)
+        check_choice(self.name, "hypothesis_choice", self.hypothesis_choice, CHOICES)
 
     @property
     def reads_triples(self) -> bool:
@@ -264,7 +278,8 @@ class FlatMatcher:
                          normalize_descriptors=self.normalize_descriptors,
                          max_distortion=self.max_distortion,
                          consistency=_consistency(self.consistency, self.trust_geodesic,
-                                                  self.trust_orientation, self.seed_search))
+                                                  self.trust_orientation, self.seed_search,
+                                                  self.hypothesis_choice))
         with _one_thread():
             return match_flat(source.geodesics, target.geodesics, source.point_descriptors.values,
                               target.point_descriptors.values, solver.solve, w, frames_s=_frames(source),

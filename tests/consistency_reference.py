@@ -204,26 +204,27 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
                             for seed_s, seed_t in hypotheses) if out is not None]
     if not outs:  # too few pairs to form a consensus: leave the matcher's answer alone
         return s, t, np.ones(s.size, dtype=bool), np.zeros(s.size)
-    # the larger consistent answer wins (a consensus criterion, as in RANSAC); of two as large,
-    # the one with the lower mean distortion (in units of the tolerances), the first on a tie.
-    # The distortion is only computed where it decides (issue 13: it is the step's dearest part)
-    size = max(out[0].size for out in outs)
-    tied = [out for out in outs if out[0].size == size]
-    best = tied[0]
-    if any(not (np.array_equal(o[0], best[0]) and np.array_equal(o[1], best[1])) for o in tied[1:]):
-        spread = []
-        for out in tied:
-            g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1], params.quantile, triples=tab)
-            spread.append(float(np.mean(g) / params.max_geodesic + np.mean(o) / params.max_orientation))
-        best = tied[int(np.argmin(spread))]
+    if params.choice == "margin":  # the larger sum of margins, the first on a tie
+        best = max(outs, key=lambda out: out[4])
+    else:  # the larger answer; of two as large, the lower mean distortion, the first on a tie
+        size = max(out[0].size for out in outs)
+        tied = [out for out in outs if out[0].size == size]
+        best = tied[0]
+        if any(not (np.array_equal(o[0], best[0]) and np.array_equal(o[1], best[1])) for o in tied[1:]):
+            spread = []
+            for out in tied:
+                g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1], params.quantile, triples=tab)
+                spread.append(float(np.mean(g) / params.max_geodesic + np.mean(o) / params.max_orientation))
+            best = tied[int(np.argmin(spread))]
     log.debug("consistency: kept %d of %d pairs, %d in all", int(best[2].sum()), s.size, best[0].size)
-    return best
+    return best[0], best[1], best[2], best[3]
 
 
 def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | None, frames_t: Frames | None,
           ds: NDArray[np.float64], dt: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64],
           seed_s: NDArray[np.int64], seed_t: NDArray[np.int64], params: ConsistencyParams, scale: float,
-          tab: Tables | None = None) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]] | None:
+          tab: Tables | None = None
+          ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64], float] | None:
     if seed_s.size == 0:
         return None
     geo, ori = pair_consensus(gs, gt, frames_s, frames_t, seed_s, seed_t, params.quantile, triples=tab)
@@ -232,6 +233,7 @@ def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | N
         return None
     if tab is not None and _orientation_agreement(tab, seed_s[trust], seed_t[trust]) < 0:
         return None  # a mirror image as a whole: consistent in geodesics, flipped in orientation
+    margin = [(1.0 - geo[trust] / params.max_geodesic).clip(0.0) + (1.0 - ori[trust] / params.max_orientation).clip(0.0)]
     # the matcher's trusted pairs first (in their order), then the seeds it did not find
     seed_s, seed_t = seed_s[trust], seed_t[trust]
     seeds = {(int(a), int(b)) for a, b in zip(seed_s, seed_t)}
@@ -257,6 +259,8 @@ def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | N
         out_s = np.concatenate([out_s, rows[r[ok]]])
         out_t = np.concatenate([out_t, cols[k[ok]]])
         cost = np.concatenate([cost, c[r[ok], k[ok]]])
+        margin.append((1.0 - g[r[ok], k[ok]] / params.max_geodesic).clip(0.0)
+                      + (1.0 - o[r[ok], k[ok]] / params.max_orientation).clip(0.0))
     kept = np.zeros(out_s.size, dtype=bool)
     kept[:n_kept] = True
-    return out_s, out_t, kept, cost
+    return out_s, out_t, kept, cost, float(np.concatenate(margin).sum())

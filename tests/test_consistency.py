@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from conftest import icosphere
 
+from hiercorr import consistency
 from hiercorr.consistency import (
     DENSE_EIGEN_BELOW,
     ConsistencyParams,
@@ -116,6 +117,47 @@ def test_without_frames_only_geodesics_are_used(shape):
     out_s, out_t, kept, _ = refine_pairs(geo, geo, None, None, desc, desc, s[:30], s[:30], ConsistencyParams())
     np.testing.assert_array_equal(out_s, out_t)
     assert out_s.size == K and kept.sum() == 30
+
+
+def test_a_grown_answer_scores_each_pair_by_its_margins(shape):
+    """issue 11, ninth part: a right answer on exact geodesics scores 2 a pair (no distortion in
+    either tolerance); on noisy geodesics each pair scores its consensus margins."""
+    geo, frames, desc, *_ = shape
+    params = ConsistencyParams(max_geodesic=0.05)
+    s = np.arange(K)
+    dd = consistency._descriptor_distances(desc, desc, 1.0)
+    tab = triple_table(*frames)
+    out = consistency._grow(geo, geo, frames, frames, dd, s, s, s, s, params, (tab, tab))
+    assert out is not None and out[0].size == K
+    assert out[4] == pytest.approx(2.0 * K, abs=1e-9)
+    noise = np.random.default_rng(4).uniform(0.0, 0.01, geo.shape)
+    noise = (noise + noise.T) / 2
+    np.fill_diagonal(noise, 0.0)
+    out = consistency._grow(geo, geo + noise, frames, frames, dd, s, s, s, s, params, (tab, tab))
+    assert out is not None and out[0].size == K and out[2].all()  # every pair trusted, none re-matched
+    g, o = pair_consensus(geo, geo + noise, frames, frames, s, s, triples=(tab, tab))
+    assert 0 < out[4] < 2.0 * K
+    assert out[4] == pytest.approx(float(np.sum(1 - g / 0.05) + np.sum(1 - o / 0.3)), rel=1e-12)
+
+
+def test_the_choice_between_hypotheses():
+    """"margin" keeps the answer whose pairs fit better though it is smaller; "size" the larger."""
+    pairs = np.arange(30)
+
+    def grown(n: int, score: float) -> consistency.Grown:
+        return pairs[:n], pairs[:n], np.ones(n, dtype=bool), np.zeros(n), score
+
+    big_loose, small_tight = grown(30, 31.0), grown(28, 50.0)
+    geo = np.zeros((30, 30))
+    margin = ConsistencyParams(choice="margin")
+    pick = consistency._choose(geo, geo, None, None, [big_loose, small_tight], margin, None)
+    assert pick is small_tight
+    pick = consistency._choose(geo, geo, None, None, [big_loose, small_tight], ConsistencyParams(), None)
+    assert pick is big_loose  # the default
+    twin = grown(28, 50.0)
+    assert consistency._choose(geo, geo, None, None, [small_tight, twin], margin, None) is small_tight
+    with pytest.raises(SolverError, match="choice must be one of size, margin, got 'best'"):
+        ConsistencyParams(choice="best")
 
 
 def test_bad_pairs_are_errors(shape):

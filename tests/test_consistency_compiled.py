@@ -183,7 +183,8 @@ def test_refine_pairs_is_mains(pair, path, case):
     geo_s, geo_t, frames_s, frames_t, desc_s, desc_t = pair
     params = [ConsistencyParams(), ConsistencyParams(max_geodesic=0.03, seeds=False),
               ConsistencyParams(quantile=0.75, n_descriptor=5), ConsistencyParams(rounds=3, n_near=4),
-              ConsistencyParams(max_orientation=0.2, n_descriptor=0), ConsistencyParams(max_geodesic=0.08)][case]
+              ConsistencyParams(max_orientation=0.2, n_descriptor=0),
+              ConsistencyParams(max_geodesic=0.08, choice="margin")][case]
     s, t = _matcher_pairs(100 + case, [30, 40, 20, 35, 44, 25][case], [3, 10, 2, 6, 15, 0][case])
     for frames in ((frames_s, frames_t), (None, None)):
         _equal(refine_pairs(geo_s, geo_t, *frames, desc_s, desc_t, s, t, params, scale=1.7),

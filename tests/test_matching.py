@@ -390,6 +390,8 @@ def test_matcher_plugins_are_registered_and_match(name):
     ("flat", {"trust_geodesic": -0.1}, "trust_geodesic"),
     ("flat", {"trust_orientation": float("nan")}, "trust_orientation"),
     ("flat", {"seed_search": 2}, "seed_search"),
+    ("hierarchical", {"hypothesis_choice": "best"}, "hypothesis_choice"),
+    ("flat", {"hypothesis_choice": None}, "hypothesis_choice"),
 ])
 def test_matcher_parameters_are_validated(name, params, key):
     reg = _registry()

@@ -39,7 +39,7 @@ from . import consistency_compiled as compiled
 from .errors import SolverError
 from .orientation import triple_table
 
-__all__ = ["ConsistencyParams", "Tables", "DENSE_EIGEN_BELOW", "leading_eigenvector", "consistent_seeds", "pair_consensus",
+__all__ = ["ConsistencyParams", "Tables", "CHOICES", "DENSE_EIGEN_BELOW", "leading_eigenvector", "consistent_seeds", "pair_consensus",
            "trusted_mask", "rematch_costs", "refine_pairs", "triple_tables"]
 
 log = logging.getLogger(__name__)
@@ -111,6 +111,15 @@ def triple_tables(frames_s: Frames | None, frames_t: Frames | None, triples: Tab
     return triples
 
 
+Grown = tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64], float]
+"""A grown hypothesis: source and target pairs, kept (a pair of the matcher's), re-matching cost,
+and its margin score (:attr:`ConsistencyParams.choice`)."""
+
+
+CHOICES = ("size", "margin")
+"""How :func:`refine_pairs` compares its grown hypotheses (:attr:`ConsistencyParams.choice`)."""
+
+
 @dataclass(frozen=True)
 class ConsistencyParams:
     """Tolerances and weights of the consistency step (calibrated in docs/calibration.md).
@@ -139,6 +148,22 @@ class ConsistencyParams:
     quantile : float
         Quantile of a pair's distortions against the others that is compared with the
         tolerances (0.5, the median; higher is stricter against blocks of wrong pairs).
+    choice : {"size", "margin"}
+        Which grown hypothesis :func:`refine_pairs` returns. "size": the one with more pairs,
+        of two as large the one with the lower mean distortion. "margin": the one with the
+        larger sum, over its pairs, of their margins within both tolerances, ``(1 - geodesic /
+        max_geodesic) + (1 - orientation / max_orientation)``, each pair's distortions as the
+        step measured them when it trusted it (its consensus against the seeds) or accepted it
+        (its re-matching distortions against the pairs before it): an MSAC score (Torr and
+        Zisserman 2000), which counts the pairs and how well each fits. "margin" gives lower
+        sparse errors on every shared and generated set, but the dense maps refined from its
+        pairs are no better, and one shared pair's is worse (docs/calibration.md, "Issue 11,
+        ninth part"): "size" stays the default.
+
+    Raises
+    ------
+    SolverError
+        If ``choice`` is not one of :data:`CHOICES`.
     """
 
     max_geodesic: float = 0.05
@@ -150,6 +175,12 @@ class ConsistencyParams:
     n_descriptor: int = 3
     seeds: bool = True
     quantile: float = 0.5
+    choice: str = "size"
+
+    def __post_init__(self) -> None:
+        if self.choice not in CHOICES:
+            raise SolverError(f"the consistency step's choice must be one of {', '.join(CHOICES)}, "
+                              f"got {self.choice!r}")
 
 
 def _check(geo_s: NDArray[np.float64], geo_t: NDArray[np.float64], src: NDArray[np.int64],
@@ -462,8 +493,8 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
     Two hypotheses are grown (trusted pairs, then re-matching): from the matcher's own pairs
     and (``params.seeds``) from the spectral seed set; a hypothesis whose trusted pairs are a
     mirror image as a whole (mean ``T_s T_t`` over their triples < 0) is refused, and of the
-    others the one that ends with more pairs within the tolerances is returned (of two as large,
-    the one with the lower mean distortion).
+    others the one ``params.choice`` prefers is returned: by default the one that ends with
+    more pairs (of two as large, the one with the lower mean distortion).
 
     Parameters
     ----------
@@ -510,9 +541,24 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
                             for seed_s, seed_t in hypotheses) if out is not None]
     if not outs:  # too few pairs to form a consensus: leave the matcher's answer alone
         return s, t, np.ones(s.size, dtype=bool), np.zeros(s.size)
-    # the larger consistent answer wins (a consensus criterion, as in RANSAC); of two as large,
-    # the one with the lower mean distortion (in units of the tolerances), the first on a tie.
-    # The distortion is only computed where it decides (issue 13: it is the step's dearest part)
+    best = _choose(gs, gt, frames_s, frames_t, outs, params, tab)
+    log.debug("consistency: kept %d of %d pairs, %d in all", int(best[2].sum()), s.size, best[0].size)
+    return best[0], best[1], best[2], best[3]
+
+
+def _choose(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | None, frames_t: Frames | None,
+            outs: list[Grown], params: ConsistencyParams, tab: Tables | None) -> Grown:
+    """The grown hypothesis ``params.choice`` prefers. "margin": the larger sum of margins (an
+    MSAC score from the grows' own distortions, no new measurement), the first on a tie.
+    "size": the larger consistent answer (a consensus count, as in RANSAC); of two as large, the
+    one with the lower mean distortion (in units of the tolerances), the first on a tie; the
+    distortion is only computed where it decides (issue 13)."""
+    if params.choice == "margin":
+        best = outs[0]
+        for out in outs[1:]:
+            if out[4] > best[4]:
+                best = out
+        return best
     size = max(out[0].size for out in outs)
     tied = [out for out in outs if out[0].size == size]
     best = tied[0]
@@ -522,16 +568,22 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
             g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1], params.quantile, triples=tab)
             spread.append(float(np.mean(g) / params.max_geodesic + np.mean(o) / params.max_orientation))
         best = tied[int(np.argmin(spread))]
-    log.debug("consistency: kept %d of %d pairs, %d in all", int(best[2].sum()), s.size, best[0].size)
     return best
+
+
+def _margins(geo: NDArray[np.float64], ori: NDArray[np.float64], params: ConsistencyParams) -> float:
+    """Sum of the pairs' margins within both tolerances (0 for a pair at or past one)."""
+    return float(np.sum(np.maximum(0.0, 1.0 - geo / params.max_geodesic)
+                        + np.maximum(0.0, 1.0 - ori / params.max_orientation)))
 
 
 def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | None, frames_t: Frames | None,
           dd: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64],
           seed_s: NDArray[np.int64], seed_t: NDArray[np.int64], params: ConsistencyParams,
-          tab: Tables | None = None) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]] | None:
+          tab: Tables | None = None) -> Grown | None:
     """Trust the seeds that agree with the others, then re-match the rest against them (``dd``:
-    the scaled descriptor distances of :func:`_descriptor_distances`)."""
+    the scaled descriptor distances of :func:`_descriptor_distances`); with the margins of the
+    pairs trusted and accepted, as measured here."""
     if seed_s.size == 0:
         return None
     geo, ori = pair_consensus(gs, gt, frames_s, frames_t, seed_s, seed_t, params.quantile, triples=tab)
@@ -540,6 +592,7 @@ def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | N
         return None
     if tab is not None and _orientation_agreement(tab, seed_s[trust], seed_t[trust]) < 0:
         return None  # a mirror image as a whole: consistent in geodesics, flipped in orientation
+    score = _margins(geo[trust], ori[trust], params)
     # the matcher's trusted pairs first (in their order), then the seeds it did not find
     seed_s, seed_t = seed_s[trust], seed_t[trust]
     seeds = {(int(a), int(b)) for a, b in zip(seed_s, seed_t)}
@@ -565,6 +618,7 @@ def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | N
         out_s = np.concatenate([out_s, rows[r[ok]]])
         out_t = np.concatenate([out_t, cols[k[ok]]])
         cost = np.concatenate([cost, c[r[ok], k[ok]]])
+        score += _margins(g[r[ok], k[ok]], o[r[ok], k[ok]], params)
     kept = np.zeros(out_s.size, dtype=bool)
     kept[:n_kept] = True
-    return out_s, out_t, kept, cost
+    return out_s, out_t, kept, cost, score
