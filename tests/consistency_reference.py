@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
-from hiercorr.consistency import ConsistencyParams
+from hiercorr.consistency import ConsistencyParams, _choose
 from hiercorr.errors import SolverError
 from hiercorr.orientation import symmetric_mean
 
@@ -204,18 +204,9 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
                             for seed_s, seed_t in hypotheses) if out is not None]
     if not outs:  # too few pairs to form a consensus: leave the matcher's answer alone
         return s, t, np.ones(s.size, dtype=bool), np.zeros(s.size)
-    if params.choice == "margin":  # the larger sum of margins, the first on a tie
-        best = max(outs, key=lambda out: out[4])
-    else:  # the larger answer; of two as large, the lower mean distortion, the first on a tie
-        size = max(out[0].size for out in outs)
-        tied = [out for out in outs if out[0].size == size]
-        best = tied[0]
-        if any(not (np.array_equal(o[0], best[0]) and np.array_equal(o[1], best[1])) for o in tied[1:]):
-            spread = []
-            for out in tied:
-                g, o = pair_consensus(gs, gt, frames_s, frames_t, out[0], out[1], params.quantile, triples=tab)
-                spread.append(float(np.mean(g) / params.max_geodesic + np.mean(o) / params.max_orientation))
-            best = tied[int(np.argmin(spread))]
+    # which answer is kept is main's rule (no compiled kernel of its own; the tie of sizes reads
+    # main's consensus, checked against this module's on its own)
+    best = _choose(gs, gt, frames_s, frames_t, outs, params, tab)
     log.debug("consistency: kept %d of %d pairs, %d in all", int(best[2].sum()), s.size, best[0].size)
     return best[0], best[1], best[2], best[3]
 
