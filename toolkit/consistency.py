@@ -554,11 +554,7 @@ def _choose(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames |
     one with the lower mean distortion (in units of the tolerances), the first on a tie; the
     distortion is only computed where it decides (issue 13)."""
     if params.choice == "margin":
-        best = outs[0]
-        for out in outs[1:]:
-            if out[4] > best[4]:
-                best = out
-        return best
+        return max(outs, key=lambda out: out[4])  # max keeps the first of equal scores
     size = max(out[0].size for out in outs)
     tied = [out for out in outs if out[0].size == size]
     best = tied[0]
