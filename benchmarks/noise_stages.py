@@ -11,7 +11,7 @@ prepared source with the prepared null shape:
 * orientation: share of triples of repeated pairs (|T| > 0.1 on the null) keeping their sign;
 * tree: leaves, depth, and the share of keypoints that lie in some leaf region, source / null.
 
-Run: ``.venv/bin/python benchmarks/noise_stages.py --cache /tmp/acc/bench_shrec_noise/cache M.json ...``
+Run: ``.venv/bin/python benchmarks/noise_stages.py --cache /tmp/acc/bench_shrec_noise/cache [--config C.toml] M.json ...``
 """
 
 from __future__ import annotations
@@ -39,8 +39,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("manifests", nargs="+")
     ap.add_argument("--cache", required=True)
+    ap.add_argument("--config", help="TOML of the preparation (default: the defaults), e.g. spike_ratio = 0")
     args = ap.parse_args()
-    pipe = Pipeline(cache_dir=args.cache)
+    pipe = Pipeline(args.config, cache_dir=args.cache)
     rows = defaultdict(list)
     rng = np.random.default_rng(0)
     for mpath in args.manifests:

@@ -71,7 +71,7 @@ its budget; ``geodesics = "fast_marching"`` restores the paper's choice. ``refin
 ``refine = "none"`` is the paper's sparse output only)."""
 
 CORE_DEFAULTS: dict[str, dict[str, Any]] = {
-    "preprocess": {"target_vertices": 10000, "clean": True, "largest_component": True},
+    "preprocess": {"target_vertices": 10000, "clean": True, "largest_component": True, "spike_ratio": 3.0},
     "spectrum": {"n_eigenpairs": 100, "refine_eigenpairs": 160},
     "density": {"enabled": True, "cutoff": "auto"},
     "tree": {"leaf_area": 0.1, "max_depth": 8},
@@ -79,7 +79,9 @@ CORE_DEFAULTS: dict[str, dict[str, Any]] = {
     "partial": dict(PARTIAL_DEFAULTS),  # issue 15: see hiercorr.partial
 }
 """Core settings. ``target_vertices``: simplify to about this many vertices (Section 5.1:
-10,000). ``n_eigenpairs``: Laplace-Beltrami eigenpairs for HKS/WKS (and spectral distances).
+10,000). ``spike_ratio``: move every vertex whose offset from its neighbours' mean exceeds this
+many ring radii (an outlier of a scan, SHREC'10's shot noise) to that mean before anything reads
+the mesh (:mod:`hiercorr.spikes`; 0: off, the paper's behaviour). ``n_eigenpairs``: Laplace-Beltrami eigenpairs for HKS/WKS (and spectral distances).
 ``refine_eigenpairs``: eigenpairs kept for the dense refinement (its last ZoomOut steps reach
 them; the ones above ``n_eigenpairs`` come from a second, sliced solve,
 :func:`hiercorr.spectral.extend_spectrum`; docs/paper-reading.md, "Issue 12, fifth session"). ``density.cutoff``: the
@@ -138,6 +140,7 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_int(owner, "target_vertices", out["target_vertices"], low=100)
         check_bool(owner, "clean", out["clean"])
         check_bool(owner, "largest_component", out["largest_component"])
+        check_float(owner, "spike_ratio", out["spike_ratio"], low=0.0)
     elif section == "spectrum":
         check_int(owner, "n_eigenpairs", out["n_eigenpairs"], low=2)
         check_int(owner, "refine_eigenpairs", out["refine_eigenpairs"], low=0)

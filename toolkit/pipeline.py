@@ -229,6 +229,16 @@ class Pipeline:
                     f"({comp.mesh.n_vertices} of {work.n_vertices} vertices)"
                 )
                 work, to_original = comp.mesh, to_original[comp.to_input]
+            if cfg["preprocess"]["spike_ratio"] > 0:  # outlier vertices, before anything reads the shape
+                from .spikes import remove_spikes
+
+                despiked = remove_spikes(work, float(cfg["preprocess"]["spike_ratio"]))
+                n_spikes = despiked.report["spike_vertices"]
+                if n_spikes:
+                    warnings.append(f"moved {n_spikes} spike {'vertex' if n_spikes == 1 else 'vertices'} (offset from "
+                                    f"the neighbours' mean > {cfg['preprocess']['spike_ratio']:g} ring radii) to the "
+                                    "neighbours' mean")
+                work = despiked.mesh  # the same vertex ids
         # scale to unit area before decimation, so that simplification (whose tolerances are
         # absolute) sees the same input whatever the units of the file
         scale = float(np.sqrt(work.area))

@@ -28,7 +28,7 @@ METHOD_PRESETS: dict[str, dict[str, Any]] = {
     "robust": {"partial": {"enabled": True}},  # issue 15: hiercorr.partial.ROBUST_PRESET
     "sparse": {"refine": {"use": "none"}},
     "tree_lap": {"refine": {"use": "none"}, "solver": {"use": "lap"}},
-    "paper": {"refine": {"use": "none"},
+    "paper": {"refine": {"use": "none"}, "preprocess": {"spike_ratio": 0.0},
               "matching": {"anchor_weight": 0.0, "leaf_scope": 0, "orientation_weight": 0.0, "consistency": False},
               "clustering": {"min_cluster_size": 10}},
 }
@@ -39,7 +39,8 @@ filter of :mod:`hiercorr.partial` (partial shapes, glued contacts; ``--partial``
 ``sparse``: the default without the dense refinement (the matcher's own pairs); ``tree_lap``: the
 same trees with every IQP solved by linear assignment (the quadratic terms ignored: the ablation
 that shows what the IQP buys); ``paper``: the paper's method as printed (no guidance from the
-levels above, no orientation, no consistency step, clusters of at least 10, no refinement)."""
+levels above, no orientation, no consistency step, clusters of at least 10, no refinement, no
+spike removal)."""
 
 
 def merge_config(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
