@@ -88,3 +88,6 @@ def test_the_pipeline_removes_spikes_and_says_so(sphere):
     assert not any("spike" in w for w in off.warnings)
     with pytest.raises(ConfigError, match="spike_ratio"):
         Pipeline({"preprocess": {"spike_ratio": -1.0}})
+    for bad in ({"threshold": 0.0}, {"threshold": float("nan")}, {"passes": 0}):
+        with pytest.raises(ConfigError, match="remove_spikes"):
+            remove_spikes(sphere, **bad)

@@ -210,6 +210,7 @@ class Pipeline:
         from .refine_basis import RefineBasis
         from .repair import make_manifold
         from .spectral import cotangent_laplacian, eigenpairs
+        from .spikes import remove_spikes
 
         cfg = self.config
         timings: dict[str, float] = {}
@@ -230,8 +231,6 @@ class Pipeline:
                 )
                 work, to_original = comp.mesh, to_original[comp.to_input]
             if cfg["preprocess"]["spike_ratio"] > 0:  # outlier vertices, before anything reads the shape
-                from .spikes import remove_spikes
-
                 despiked = remove_spikes(work, float(cfg["preprocess"]["spike_ratio"]))
                 n_spikes = despiked.report["spike_vertices"]
                 if n_spikes:

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .mesh import Mesh
+from .params import check_float, check_int
 from .preprocess import VertexMap
 
 __all__ = ["SPIKE_RATIO", "SPIKE_PASSES", "spike_ratios", "remove_spikes"]
@@ -39,11 +40,11 @@ SPIKE_RATIO = 3.0
 """Default ``[preprocess] spike_ratio``: a vertex whose offset from its neighbours' mean exceeds
 this many ring radii is a spike. Chosen on the generated shot noise of wolf and dog (dense
 error at 0 / 3 / 4 / 6: 0.088 / 0.010 / 0.016 / 0.046; their Gaussian noise level at 0.011),
-checked on horse and centaur (0.038 / 0.013 / 0.029 / 0.111), among the values that leave the clean meshes of
-``../shared/data`` as they are (their largest ratios are 1.3-2.7; at 3 one vertex of one TOPKIDS
-and of one tosca5k mesh moves, at 2.5 nineteen vertices of eight meshes). It finds 93-100% of
-the generated spikes on the 15-28k-vertex TOSCA meshes (their ratios 3-100) and 60% on the
-4.3k-vertex wolf. docs/calibration.md, "Tenth session"."""
+checked on horse and centaur (0.038 / 0.013 / 0.029 / 0.111), among the values that leave the
+clean meshes of ``../shared/data`` as they are (their largest ratios are 1.3-2.7; at 3 one vertex
+of one TOPKIDS and of one tosca5k mesh moves, at 2.5 nineteen vertices of eight meshes). It
+finds 93-100% of the generated spikes on the 15-28k-vertex TOSCA meshes (their ratios 3-100)
+and 60% on the 4.3k-vertex wolf. docs/calibration.md, "Tenth session"."""
 
 SPIKE_PASSES = 3
 """Most passes of :func:`remove_spikes` (a spike next to a spike is found once its neighbour
@@ -108,7 +109,14 @@ def remove_spikes(mesh: Mesh, threshold: float = SPIKE_RATIO, passes: int = SPIK
     VertexMap
         The same vertex ids and faces (identity maps); ``report["spike_vertices"]`` counts the
         vertices moved. The input mesh itself when none moved.
+
+    Raises
+    ------
+    ConfigError
+        If ``threshold`` is not > 0 or ``passes`` not >= 1.
     """
+    threshold = check_float("remove_spikes", "threshold", threshold, low=0.0, closed="neither")
+    passes = check_int("remove_spikes", "passes", passes, low=1)
     n = mesh.n_vertices
     edges = mesh.edges
     i, j = _rings(edges)
