@@ -48,7 +48,9 @@ and 60% on the 4.3k-vertex wolf. docs/calibration.md, "Tenth session"."""
 
 SPIKE_PASSES = 3
 """Most passes of :func:`remove_spikes` (a spike next to a spike is found once its neighbour
-has moved)."""
+has moved). Not an answer's constant: on the generated strength-5 shapes passes 1 / 2 / 3 / 10
+move 1256 / 1258 / 1258 / 1258 of the spiked dog's vertices and 103 / 108 / 108 / 108 of the
+noisy horse's; nothing moves after the second."""
 
 
 def _rings(edges: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
