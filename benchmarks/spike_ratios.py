@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from hiercorr.meshfiles import read_mesh
-from hiercorr.spikes import remove_spikes, spike_ratios
+from hiercorr.spikes import interior_vertices, remove_spikes, spike_ratios
 
 
 def main() -> None:
@@ -35,8 +35,7 @@ def main() -> None:
     for pattern in args.patterns:
         for path in sorted(glob.glob(pattern)):
             mesh = read_mesh(path)
-            interior = np.ones(mesh.n_vertices, dtype=bool)
-            interior[mesh.edges[mesh.edge_face_counts != 2].ravel()] = False
+            interior = interior_vertices(mesh)
             ratio = spike_ratios(mesh)
             outs = [remove_spikes(mesh, t) for t in args.thresholds]
             spiked = left = "-"

@@ -80,8 +80,8 @@ CORE_DEFAULTS: dict[str, dict[str, Any]] = {
 }
 """Core settings. ``target_vertices``: simplify to about this many vertices (Section 5.1:
 10,000). ``spike_ratio``: move every vertex whose offset from its neighbours' mean exceeds this
-many ring radii (an outlier of a scan, SHREC'10's shot noise) to that mean before anything reads
-the mesh (:mod:`hiercorr.spikes`; 0: off, the paper's behaviour). ``n_eigenpairs``:
+many ring radii (an outlier of a scan, SHREC'10's shot noise) to that mean, after cleaning and
+before simplification (:mod:`hiercorr.spikes`; 0: off, the paper's behaviour). ``n_eigenpairs``:
 Laplace-Beltrami eigenpairs for HKS/WKS (and spectral distances).
 ``refine_eigenpairs``: eigenpairs kept for the dense refinement (its last ZoomOut steps reach
 them; the ones above ``n_eigenpairs`` come from a second, sliced solve,

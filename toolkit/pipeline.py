@@ -230,7 +230,7 @@ class Pipeline:
                     f"({comp.mesh.n_vertices} of {work.n_vertices} vertices)"
                 )
                 work, to_original = comp.mesh, to_original[comp.to_input]
-            if cfg["preprocess"]["spike_ratio"] > 0:  # outlier vertices, before anything reads the shape
+            if cfg["preprocess"]["spike_ratio"] > 0:  # outlier vertices, before simplification keeps them
                 despiked = remove_spikes(work, float(cfg["preprocess"]["spike_ratio"]))
                 n_spikes = despiked.report["spike_vertices"]
                 if n_spikes:

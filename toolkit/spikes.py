@@ -5,7 +5,7 @@ SHREC'10 benchmark's "shot noise" is the same defect. A spike is a sharp corner 
 so the detector spends most of its keypoints on spikes (measured: 60 of 89 keypoints of a dog
 with 5% of its vertices spiked, docs/benchmarks.md, "Tenth session"), and spikes have no
 counterpart on the other shape. :func:`remove_spikes` moves each spike back to the mean of its
-neighbours before anything else reads the mesh; vertex ids, faces and the vertex maps stay as
+neighbours after cleaning and before simplification; vertex ids, faces and the vertex maps stay as
 they are.
 
 The test is scale-free: vertex ``i``'s offset from the mean ``c_i`` of its neighbours, over the
@@ -32,7 +32,7 @@ from .mesh import Mesh
 from .params import check_float, check_int
 from .preprocess import VertexMap
 
-__all__ = ["SPIKE_RATIO", "SPIKE_PASSES", "spike_ratios", "remove_spikes"]
+__all__ = ["SPIKE_RATIO", "SPIKE_PASSES", "interior_vertices", "spike_ratios", "remove_spikes"]
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +69,14 @@ def _ratios(v: NDArray[np.float64], i: NDArray[np.int64], j: NDArray[np.int64],
     offset = np.linalg.norm(v - mean, axis=1)
     ratio = np.divide(offset, radius, out=np.zeros(n), where=radius > 0)
     return ratio, mean, count
+
+
+def interior_vertices(mesh: Mesh) -> NDArray[np.bool_]:
+    """(n,) bool: the vertices every edge of which has two faces (the ones a spike test reads;
+    boundary and non-manifold vertices are False)."""
+    inside = np.ones(mesh.n_vertices, dtype=bool)
+    inside[mesh.edges[mesh.edge_face_counts != 2].ravel()] = False
+    return inside
 
 
 def spike_ratios(mesh: Mesh) -> NDArray[np.float64]:
@@ -120,15 +128,13 @@ def remove_spikes(mesh: Mesh, threshold: float = SPIKE_RATIO, passes: int = SPIK
     threshold = check_float("remove_spikes", "threshold", threshold, low=0.0, closed="neither")
     passes = check_int("remove_spikes", "passes", passes, low=1)
     n = mesh.n_vertices
-    edges = mesh.edges
-    i, j = _rings(edges)
-    boundary = np.zeros(n, dtype=bool)
-    boundary[edges[mesh.edge_face_counts != 2].ravel()] = True
+    i, j = _rings(mesh.edges)
+    inside = interior_vertices(mesh)
     v = np.array(mesh.vertices, dtype=np.float64)
     moved = np.zeros(n, dtype=bool)
     for _ in range(passes):
         ratio = _ratios(v, i, j, np.ones(i.size))[0]
-        suspect = (ratio > threshold / 2) & ~boundary
+        suspect = (ratio > threshold / 2) & inside
         if not suspect.any():
             break
         # each suspect against the neighbours that are not suspects: a spike beside a spike
