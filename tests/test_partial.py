@@ -145,7 +145,7 @@ def test_cli_partial_flag_enables_the_filter() -> None:
         args = build_parser().parse_args(["match", "a.off", "b.off", flag])
         assert _pipeline(args).config["partial"]["enabled"] is True
     args = build_parser().parse_args(["match", "a.off", "b.off"])
-    assert _pipeline(args).config["partial"]["enabled"] is False
+    assert _pipeline(args).config["partial"]["enabled"] == "auto"   # per pair (hiercorr.partial_detect)
     assert METHOD_PRESETS["robust"] == {"partial": {"enabled": True}}
 
 
@@ -161,5 +161,8 @@ def test_cli_json_lists_unmatched_keypoints(tmp_path) -> None:
     out = tmp_path / "r.json"
     assert main(["match", str(files["source"]), str(files["target"]), "--partial", "--config", str(cfg), "-o", str(out), "-q"]) == 0
     doc = json.loads(out.read_text())
-    assert doc["config"]["partial"]["enabled"] is True
+    assert doc["config"]["partial"]["enabled"] is True and doc["partial"] is True
     assert all(set(u) == {"source_vertex", "reason"} for u in doc["unmatched"])
+    out2 = tmp_path / "r2.json"   # the default ("auto") on two whole shapes: the mode does not run
+    assert main(["match", str(files["source"]), str(files["target"]), "--config", str(cfg), "-o", str(out2), "-q"]) == 0
+    assert json.loads(out2.read_text())["partial"] is False

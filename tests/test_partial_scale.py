@@ -191,7 +191,9 @@ def test_partial_mode_uses_the_partial_refiner_only_in_place_of_fmap() -> None:
     assert "refine:partial_geodesic" in on.plugin_versions and on._partial_refiner is not None
     assert Pipeline({"partial": {"enabled": True, "refiner": ""}})._partial_refiner is None
     assert Pipeline({"partial": {"enabled": True}, "refine": {"use": "none"}})._partial_refiner is None
-    assert Pipeline()._partial_refiner is None and "refine:partial_geodesic" not in Pipeline().plugin_versions
+    off = Pipeline({"partial": {"enabled": False}})
+    assert off._partial_refiner is None and "refine:partial_geodesic" not in off.plugin_versions
+    assert Pipeline()._partial_refiner is not None     # "auto": ready for the pairs that need it
     for bad in ({"area_ratio": "guess"}, {"rescale_descriptors": 1}, {"refiner": 3}, {"refiner": "nonesuch"}):
         with pytest.raises(ConfigError):
             Pipeline({"partial": {"enabled": True, **bad}})

@@ -153,7 +153,11 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_float(owner, "leaf_area", out["leaf_area"], low=0.0, high=1.0, closed="neither")
         check_int(owner, "max_depth", out["max_depth"], low=1)
     elif section == "partial":
-        check_bool(owner, "enabled", out["enabled"])
+        if not (isinstance(out["enabled"], bool) or out["enabled"] == "auto"):
+            raise ConfigError(f"The 'enabled' parameter of {owner} must be true, false or \"auto\". "
+                              f"Got {out['enabled']!r} instead.")
+        check_float(owner, "auto_area_ratio", out["auto_area_ratio"], low=0.0, high=1.0, closed="right")
+        check_float(owner, "auto_boundary", out["auto_boundary"], low=0.0)
         check_bool(owner, "grow", out["grow"])
         check_float(owner, "sharpness", out["sharpness"], low=0.0, closed="neither")
         check_float(owner, "tolerance", out["tolerance"], low=0.0)

@@ -119,7 +119,7 @@ class Pipeline:
     def _make_partial_refiner(self) -> Any:
         """Issue 15: the refiner that replaces the default ``fmap`` in partial mode (or None)."""
         part = self.config["partial"]
-        if not (part["enabled"] and part["refiner"] and self.config["refine"]["use"] == "fmap"):
+        if part["enabled"] is False or not (part["refiner"] and self.config["refine"]["use"] == "fmap"):
             return None
         refiner = self.registry.create(PLUGIN_STAGES["refine"], part["refiner"], {})
         if not part["weld_cut"] and getattr(refiner, "weld_cut", False):  # the refiner follows [partial] weld_cut
@@ -370,7 +370,9 @@ class Pipeline:
             b = self.prepare(target)
         ratio = 1.0
         weld_warnings: list[str] = []
-        if self.config["partial"]["enabled"]:  # issue 15: a part in the whole's units (hiercorr.partial_scale)
+        with _timed(timings, "partial_check"):
+            partial, notes = self._partial_on(a, b)
+        if partial:  # issue 15: a part in the whole's units (hiercorr.partial_scale)
             if self.config["partial"]["weld_cut"]:  # issue 15: handles the other shape lacks cut (hiercorr.welds)
                 with _timed(timings, "weld_cut"):
                     a, b, weld_warnings = self._cut_welds(a, b)
@@ -379,7 +381,7 @@ class Pipeline:
             found = self._plugins["matching"].match(a, b, self._plugins["solver"])
         pairs = found.pairs
         unmatched, reasons = np.setdiff1d(np.arange(len(a.keypoints)), pairs.source), None
-        if self.config["partial"]["enabled"]:  # issue 15: consistent matches only (hiercorr.partial)
+        if partial:  # issue 15: consistent matches only (hiercorr.partial)
             with _timed(timings, "partial"):
                 pairs, unmatched, reasons = self._partial(a, b, pairs)
         src = a.keypoint_vertices_original[pairs.source]
@@ -389,7 +391,7 @@ class Pipeline:
         warnings = [f"source: {w}" for w in a.warnings] + [f"target: {w}" for w in b.warnings]
         for w in warnings:  # the matcher logged its own as they happened
             log.warning("%s", w)
-        warnings += list(found.warnings) + weld_warnings
+        warnings += notes + list(found.warnings) + weld_warnings
         slots = {id(s.basis): s.basis for s in (a, b)}.values()  # one slot when a shape meets itself
         before = sum(slot.seconds for slot in slots)
         with _timed(timings, "refine"):  # seeded by the pairs kept (after the partial filter)
@@ -408,7 +410,26 @@ class Pipeline:
             plugin_versions=self.plugin_versions, dense=dense, seed=seed,
             unmatched=a.keypoint_vertices_original[unmatched],
             unmatched_reasons=reasons if reasons is not None else ("not_assigned",) * unmatched.size,
+            partial=partial,
         )
+
+    def _partial_on(self, a: PreparedShape, b: PreparedShape) -> tuple[bool, list[str]]:
+        """Whether the partial mode runs on this pair (``[partial] enabled``; for ``"auto"``,
+        :func:`hiercorr.partial_detect.partial_evidence`), and the warnings that say why."""
+        part = self.config["partial"]
+        if part["enabled"] != "auto":
+            return bool(part["enabled"]), []
+        from .partial_detect import partial_evidence
+
+        ev = partial_evidence(a, b, max_area_ratio=part["auto_area_ratio"], min_boundary=part["auto_boundary"])
+        if ev.partial:
+            return True, [f"partial mode on ([partial] enabled = \"auto\"): {ev.reason}; matches without a "
+                          "consistent target are left unmatched (enabled = false turns this off)"]
+        if ev.target_is_part:
+            return False, [f"the target keeps {1 / ev.area_ratio:.2f} of the source's area and has a long boundary: "
+                           "it looks like a part of the source; the partial mode expects the part as the source "
+                           "(swap the two shapes)"]
+        return False, []
 
     def _partial(self, a: PreparedShape, b: PreparedShape,
                  pairs: Correspondences) -> tuple[Correspondences, np.ndarray, tuple[str, ...]]:

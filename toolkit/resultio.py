@@ -72,7 +72,7 @@ def save_result(result: "MatchResult", path: str | os.PathLike[str], *, force: b
     if path.suffix.lower() == ".json":
         doc: dict[str, Any] = {
             "hiercorr_version": __version__, "correspondences": rows,
-            "timings": result.timings, "warnings": list(result.warnings),
+            "timings": result.timings, "warnings": list(result.warnings), "partial": result.partial,
             "config": result.config, "plugin_versions": result.plugin_versions,
             "unmatched": [{"source_vertex": int(v), "reason": r}
                           for v, r in zip(result.unmatched, result.unmatched_reasons)],

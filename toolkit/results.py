@@ -196,6 +196,9 @@ class MatchResult:
         ``correspondences.target`` is re-read from it (each source keypoint's image).
     seed : Correspondences or None
         The matcher's pairs before they were re-read from the dense map (None without one).
+    partial : bool
+        The partial mode ran on this pair (``[partial] enabled = true``, or ``"auto"`` and the
+        pair showed a part or glued contacts: :mod:`hiercorr.partial_detect`).
     """
 
     correspondences: Correspondences
@@ -208,6 +211,7 @@ class MatchResult:
     unmatched_reasons: tuple[str, ...] = ()
     dense: NDArray[np.int64] | None = None
     seed: Correspondences | None = None
+    partial: bool = False
 
     def __post_init__(self) -> None:
         kp = np.asarray(self.keypoint_pairs, dtype=np.int64).reshape(-1, 2)

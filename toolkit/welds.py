@@ -40,7 +40,7 @@ if TYPE_CHECKING:
     from .prepared import PreparedShape
     from .protocols import Clusterer, GeodesicSolver
 
-__all__ = ["N_BASES", "WeldCut", "surface_genus", "handle_loops", "cut_handles", "cut_distances", "cut_prepared"]
+__all__ = ["N_BASES", "WeldCut", "boundary_lengths", "surface_genus", "handle_loops", "cut_handles", "cut_distances", "cut_prepared"]
 
 log = logging.getLogger(__name__)
 
@@ -105,6 +105,29 @@ def _boundary_loops(edges: NDArray[np.int64], face_edges: NDArray[np.int64], n: 
     _, loop = np.unique(label[be[:, 0]], return_inverse=True)
     loop_of[border] = loop
     return loop_of, int(loop.max()) + 1
+
+
+def boundary_lengths(mesh: Mesh) -> NDArray[np.float64]:
+    """Length of each boundary loop of ``mesh`` (its units), longest first.
+
+    Parameters
+    ----------
+    mesh : Mesh
+
+    Returns
+    -------
+    (b,) float64
+        One entry per boundary loop (empty for a closed mesh).
+    """
+    edges, face_edges = _edges(mesh.faces, mesh.n_vertices)
+    loop_of, n_loops = _boundary_loops(edges, face_edges, mesh.n_vertices)
+    if n_loops == 0:
+        return np.zeros(0)
+    on = loop_of >= 0
+    v = mesh.vertices
+    length = np.linalg.norm(v[edges[on, 0]] - v[edges[on, 1]], axis=1)
+    per_loop = np.bincount(loop_of[on], weights=length, minlength=n_loops).astype(np.float64)
+    return np.sort(per_loop)[::-1]
 
 
 def surface_genus(mesh: Mesh) -> int:

@@ -28,7 +28,7 @@ METHOD_PRESETS: dict[str, dict[str, Any]] = {
     "robust": {"partial": {"enabled": True}},  # issue 15: hiercorr.partial.ROBUST_PRESET
     "sparse": {"refine": {"use": "none"}},
     "tree_lap": {"refine": {"use": "none"}, "solver": {"use": "lap"}},
-    "paper": {"refine": {"use": "none"}, "preprocess": {"spike_ratio": 0.0},
+    "paper": {"refine": {"use": "none"}, "preprocess": {"spike_ratio": 0.0}, "partial": {"enabled": False},
               "matching": {"anchor_weight": 0.0, "leaf_scope": 0, "orientation_weight": 0.0, "consistency": False},
               "clustering": {"min_cluster_size": 10}},
 }
@@ -40,7 +40,7 @@ filter of :mod:`hiercorr.partial` (partial shapes, glued contacts; ``--partial``
 same trees with every IQP solved by linear assignment (the quadratic terms ignored: the ablation
 that shows what the IQP buys); ``paper``: the paper's method as printed (no guidance from the
 levels above, no orientation, no consistency step, clusters of at least 10, no refinement, no
-spike removal)."""
+spike removal, no partial mode)."""
 
 
 def merge_config(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:

@@ -36,12 +36,13 @@ def _pipeline(args: argparse.Namespace):
     from hiercorr.pipeline import Pipeline
 
     config = args.config
-    if getattr(args, "robust", False):  # issue 15: --partial / --topology-robust
+    mode = getattr(args, "robust", None)  # issue 15: --partial / --topology-robust, --no-partial
+    if mode is not None:
         from hiercorr.bench.runner import merge_config
         from hiercorr.config import load_config
         from hiercorr.partial import ROBUST_PRESET
 
-        config = merge_config(load_config(config), ROBUST_PRESET)
+        config = merge_config(load_config(config), ROBUST_PRESET if mode else {"partial": {"enabled": False}})
     return Pipeline(config, cache_dir=getattr(args, "cache", None))
 
 
@@ -132,7 +133,7 @@ def cmd_match(args: argparse.Namespace) -> int:
          + (f"; dense map of {result.dense.size} vertices, refine {t.get('refine', 0):.2f} s"
             if result.dense is not None else "")
          + (f" (+ the refiners' basis {t['refine_basis']:.2f} s, once per shape)" if t.get("refine_basis") else ""))
-    if result.unmatched.size and result.config.get("partial", {}).get("enabled"):
+    if result.unmatched.size and result.partial:
         from collections import Counter
 
         why = ", ".join(f"{n} {r}" for r, n in sorted(Counter(result.unmatched_reasons).items()))
@@ -333,9 +334,13 @@ def build_parser() -> argparse.ArgumentParser:
     def config_opt(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--config", metavar="FILE", help="pipeline configuration (TOML)")
         sp.add_argument("--cache", metavar="DIR", help="folder of cached prepared shapes")
-        sp.add_argument("--partial", "--topology-robust", dest="robust", action="store_true",
-                        help="keep only mutually consistent matches, leave the rest unmatched (partial "
-                             "shapes, glued contacts; [partial] enabled = true)")
+        mode = sp.add_mutually_exclusive_group()
+        mode.add_argument("--partial", "--topology-robust", dest="robust", action="store_true", default=None,
+                          help="the partial mode on every pair: keep only mutually consistent matches, leave "
+                               "the rest unmatched (partial shapes, glued contacts; [partial] enabled = true). "
+                               "By default (\"auto\") it runs where a pair shows a part or glued contacts")
+        mode.add_argument("--no-partial", dest="robust", action="store_false",
+                          help="never the partial mode ([partial] enabled = false, the paper's behaviour)")
 
     def executor_opts(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--executor", default="local", metavar="NAME", help="executor plugin (local, dask)")

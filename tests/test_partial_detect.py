@@ -1,0 +1,113 @@
+"""When the pipeline runs the partial mode by itself ([partial] enabled = "auto"): a part, glued
+contacts, and the whole shapes (with holes, in other units) it must leave alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import icosphere
+
+from hiercorr import ConfigError, Mesh, Pipeline
+from hiercorr.bench.perturb import perturb
+from hiercorr.cli.commands import _pipeline, build_parser
+from hiercorr.errors import PartialMatchingError
+from hiercorr.partial_detect import AUTO_AREA_RATIO, AUTO_BOUNDARY, partial_evidence
+from hiercorr.welds import boundary_lengths
+
+CFG = {"keypoints": {"n_points": 40}, "solver": {"use": "lap"}}
+
+
+@pytest.fixture(scope="module")
+def shapes() -> dict[str, Mesh]:
+    """The demo figure whole, cut (25% of its area beyond a plane), with small holes, and
+    with a handle glued on; one unit for all."""
+    from hiercorr.bench.demo import demo_pair
+
+    whole = demo_pair(resolution=3000).target
+    return {"whole": whole, "cut": perturb(whole, "partial", 3, seed=1).mesh,
+            "holes": perturb(whole, "micro_holes", 2, seed=1).mesh,
+            "glued": perturb(whole, "topology", 1, seed=1).mesh}
+
+
+@pytest.fixture(scope="module")
+def prepared(shapes: dict[str, Mesh]) -> dict[str, object]:
+    pipe = Pipeline({**CFG, "partial": {"enabled": False}})
+    return {k: pipe.prepare(m) for k, m in shapes.items()}
+
+
+def test_boundary_lengths_of_closed_and_cut_surfaces(shapes: dict[str, Mesh]) -> None:
+    assert boundary_lengths(icosphere(2)).size == 0
+    cut = boundary_lengths(shapes["cut"])
+    assert cut.size >= 1 and np.all(np.diff(cut) <= 0)         # longest first
+    # the loops' total is the length of the edges used by one face only
+    m = shapes["cut"]
+    e = np.sort(np.concatenate([m.faces[:, [0, 1]], m.faces[:, [1, 2]], m.faces[:, [2, 0]]]), axis=1)
+    uniq, count = np.unique(e, axis=0, return_counts=True)
+    rim = uniq[count == 1]
+    assert cut.sum() == pytest.approx(np.linalg.norm(m.vertices[rim[:, 0]] - m.vertices[rim[:, 1]], axis=1).sum())
+
+
+def test_a_part_is_found_and_whole_shapes_are_not(prepared: dict[str, object]) -> None:
+    ev = partial_evidence(prepared["cut"], prepared["whole"])
+    assert ev.partial and "a part" in ev.reason
+    assert 0.6 < ev.area_ratio <= AUTO_AREA_RATIO and ev.longest_boundary >= AUTO_BOUNDARY
+    for name in ("whole", "holes"):                             # holes keep most of the area
+        ev = partial_evidence(prepared[name], prepared["whole"])
+        assert not ev.partial and ev.reason == "" and not ev.target_is_part
+    rev = partial_evidence(prepared["whole"], prepared["cut"])   # the part as the target
+    assert not rev.partial and rev.target_is_part
+    # a stricter area threshold or a longer rim required: the cut is a whole shape again
+    assert not partial_evidence(prepared["cut"], prepared["whole"], max_area_ratio=0.5).partial
+    assert not partial_evidence(prepared["cut"], prepared["whole"], min_boundary=100.0).partial
+
+
+def test_glued_contacts_are_found(prepared: dict[str, object]) -> None:
+    ev = partial_evidence(prepared["glued"], prepared["whole"])
+    assert ev.partial and "genus" in ev.reason and ev.genus[0] > ev.genus[1] == 0
+    assert partial_evidence(prepared["whole"], prepared["glued"]).partial   # either way round
+
+
+def test_a_closed_shape_in_other_units_is_whole(shapes: dict[str, Mesh]) -> None:
+    pipe = Pipeline({**CFG, "partial": {"enabled": False}})
+    small, whole = pipe.prepare(Mesh(shapes["whole"].vertices * 0.5, shapes["whole"].faces)), pipe.prepare(shapes["whole"])
+    ev = partial_evidence(small, whole)
+    assert ev.area_ratio == pytest.approx(0.25) and not ev.partial   # no rim: not a part
+
+
+def test_thresholds_are_validated(prepared: dict[str, object]) -> None:
+    a, b = prepared["cut"], prepared["whole"]
+    for kw in ({"max_area_ratio": 0.0}, {"max_area_ratio": 1.5}, {"max_area_ratio": float("nan")},
+               {"min_boundary": -1.0}, {"min_boundary": float("inf")}):
+        with pytest.raises(PartialMatchingError):
+            partial_evidence(a, b, **kw)
+    for bad in ({"enabled": "maybe"}, {"enabled": 1}, {"auto_area_ratio": 0.0}, {"auto_area_ratio": 1.2},
+                {"auto_boundary": -0.1}, {"auto_boundary": "long"}):
+        with pytest.raises(ConfigError):
+            Pipeline({"partial": bad})
+    assert Pipeline().config["partial"]["enabled"] == "auto"
+
+
+def test_auto_mode_runs_on_the_part_only(shapes: dict[str, Mesh], prepared: dict[str, object]) -> None:
+    auto, off = Pipeline(CFG), Pipeline({**CFG, "partial": {"enabled": False}})
+    res = auto.match(prepared["cut"], prepared["whole"])
+    assert res.partial and any(w.startswith("partial mode on") for w in res.warnings)
+    on = Pipeline({**CFG, "partial": {"enabled": True}}).match(prepared["cut"], prepared["whole"])
+    np.testing.assert_array_equal(res.correspondences.source, on.correspondences.source)
+    np.testing.assert_array_equal(res.dense, on.dense)           # the same as the mode asked for
+    assert not off.match(prepared["cut"], prepared["whole"]).partial
+    for name in ("whole", "holes"):                               # whole shapes: as with the mode off
+        a, b = auto.match(prepared[name], prepared["whole"]), off.match(prepared[name], prepared["whole"])
+        assert not a.partial and not any("partial mode" in w for w in a.warnings)
+        np.testing.assert_array_equal(a.correspondences.target, b.correspondences.target)
+        np.testing.assert_array_equal(a.dense, b.dense)
+    rev = auto.match(prepared["whole"], prepared["cut"])
+    assert not rev.partial and any("looks like a part of the source" in w for w in rev.warnings)
+
+
+def test_cli_partial_flags() -> None:
+    p = build_parser()
+    assert _pipeline(p.parse_args(["match", "a.off", "b.off"])).config["partial"]["enabled"] == "auto"
+    assert _pipeline(p.parse_args(["match", "a.off", "b.off", "--partial"])).config["partial"]["enabled"] is True
+    assert _pipeline(p.parse_args(["match", "a.off", "b.off", "--no-partial"])).config["partial"]["enabled"] is False
+    with pytest.raises(SystemExit):
+        p.parse_args(["match", "a.off", "b.off", "--partial", "--no-partial"])
