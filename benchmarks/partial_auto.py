@@ -23,7 +23,14 @@ from typing import Any
 
 from hiercorr import Pipeline
 from hiercorr.bench.manifest import load_manifest
-from hiercorr.partial_detect import AUTO_AREA_RATIO, AUTO_BOUNDARY, PartialEvidence, partial_evidence
+from hiercorr.partial_detect import (
+    AUTO_AREA_RATIO,
+    AUTO_BOUNDARY,
+    AUTO_CUT_RATIO,
+    AUTO_RIM_SHARE,
+    PartialEvidence,
+    partial_evidence,
+)
 
 Row = dict[str, Any]
 
@@ -54,9 +61,12 @@ def _results(paths: Sequence[str]) -> dict[tuple[str, str], Row]:
     return rows
 
 
-def _fires(ev: PartialEvidence, area: float, rim: float) -> bool:
-    """The rule of :func:`partial_evidence` at other thresholds."""
-    return ev.genus[0] != ev.genus[1] or (ev.area_ratio <= area and ev.longest_boundary >= rim)
+def _fires(ev: PartialEvidence, area: float, cut: float = AUTO_CUT_RATIO, share: float = AUTO_RIM_SHARE) -> bool:
+    """The rule of :func:`partial_evidence` at other area thresholds (the rim's as set)."""
+    if ev.genus[0] != ev.genus[1]:
+        return True
+    return ev.longest_boundary >= AUTO_BOUNDARY and (
+        ev.area_ratio <= area or (ev.area_ratio <= cut and ev.rim_share >= share))
 
 
 def _mean(rows: list[Row], key: str) -> float:
@@ -88,10 +98,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(f"| {s} | {tr} | {ev.area_ratio:.3f} | {ev.longest_boundary:.3f} | {ev.genus[0]} / {ev.genus[1]} | "
               f"{'on' if ev.partial else 'off'} |")
 
-    def pick(select: Callable[[str, str], bool], area: float = AUTO_AREA_RATIO) -> dict[str, list[Row]]:
+    def pick(select: Callable[[str, str], bool]) -> dict[str, list[Row]]:
         chosen = [(s, ev) for s, tr, ev in have if select(s, tr)]
         return {"off": [res[(s, args.off)] for s, _ in chosen],
-                "auto": [res[(s, args.on if _fires(ev, area, AUTO_BOUNDARY) else args.off)] for s, ev in chosen],
+                "auto": [res[(s, args.on if ev.partial else args.off)] for s, ev in chosen],
                 "on": [res[(s, args.on)] for s, _ in chosen]}
 
     cal = set(args.calibration)
@@ -109,14 +119,20 @@ def main(argv: Sequence[str] | None = None) -> None:
         picks = pick(select)
         if picks["off"]:
             print(_line(label, picks))
-    print("\nauto's dense error against the area threshold (the rim threshold and the genus rule as set)")
-    print("| auto_area_ratio | calibration classes | the other classes | pairs it turns on |")
-    print("|---|---|---|---|")
-    for area in (0.75, 0.80, 0.85, 0.875, 0.90, 0.95, 1.0):
-        a, b = pick(groups["calibration classes"], area), pick(groups["the other classes"], area)
-        n_on = sum(_fires(ev, area, AUTO_BOUNDARY) for _, _, ev in have)
-        print(f"| {area:g} | {_mean(a['auto'], 'dense_error_normalised'):.4f} | "
-              f"{_mean(b['auto'], 'dense_error_normalised'):.4f} | {n_on} |")
+    print("\nauto's dense error against the thresholds (auto_boundary and the genus rule as set)")
+    print("| auto_area_ratio | auto_cut_ratio | auto_rim_share | calibration classes | the other classes | pairs on |")
+    print("|---|---|---|---|---|---|")
+    sweep = [(area, 0.0, 1.0) for area in (0.75, 0.85, 0.875, 0.90, 0.95, 1.0)]  # one area test alone
+    sweep += [(AUTO_AREA_RATIO, cut, share) for cut in (0.90, 0.92, 0.95) for share in (0.1, 0.2, 0.3)]
+    for area, cut, share in sweep:
+        keep = {k: v for k, v in groups.items() if k in ("calibration classes", "the other classes")}
+        means = []
+        for select in keep.values():
+            chosen = [(s, ev) for s, tr, ev in have if select(s, tr)]
+            rows = [res[(s, args.on if _fires(ev, area, cut, share) else args.off)] for s, ev in chosen]
+            means.append(_mean(rows, "dense_error_normalised"))
+        n_on = sum(_fires(ev, area, cut, share) for _, _, ev in have)
+        print(f"| {area:g} | {cut:g} | {share:g} | {means[0]:.4f} | {means[1]:.4f} | {n_on} |")
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from hiercorr import ConfigError, Mesh, Pipeline
 from hiercorr.bench.perturb import perturb
 from hiercorr.cli.commands import _pipeline, build_parser
 from hiercorr.errors import PartialMatchingError
-from hiercorr.partial_detect import AUTO_AREA_RATIO, AUTO_BOUNDARY, partial_evidence
+from hiercorr.partial_detect import AUTO_AREA_RATIO, AUTO_BOUNDARY, AUTO_CUT_RATIO, AUTO_RIM_SHARE, partial_evidence
 from hiercorr.welds import boundary_lengths
 
 CFG = {"keypoints": {"n_points": 40}, "solver": {"use": "lap"}}
@@ -25,7 +25,9 @@ def shapes() -> dict[str, Mesh]:
 
     whole = demo_pair(resolution=3000).target
     return {"whole": whole, "cut": perturb(whole, "partial", 3, seed=1).mesh,
+            "small_cut": perturb(whole, "partial", 1, seed=1).mesh,      # 10% removed
             "holes": perturb(whole, "micro_holes", 2, seed=1).mesh,
+            "dropouts": perturb(whole, "micro_holes", 5, seed=1).mesh,   # ~11% removed in many small holes
             "glued": perturb(whole, "topology", 1, seed=1).mesh}
 
 
@@ -57,8 +59,18 @@ def test_a_part_is_found_and_whole_shapes_are_not(prepared: dict[str, object]) -
     rev = partial_evidence(prepared["whole"], prepared["cut"])   # the part as the target
     assert not rev.partial and rev.target_is_part
     # a stricter area threshold or a longer rim required: the cut is a whole shape again
-    assert not partial_evidence(prepared["cut"], prepared["whole"], max_area_ratio=0.5).partial
+    assert not partial_evidence(prepared["cut"], prepared["whole"], max_area_ratio=0.5, cut_ratio=0.5).partial
     assert not partial_evidence(prepared["cut"], prepared["whole"], min_boundary=100.0).partial
+
+
+def test_a_small_cut_is_a_part_and_dropouts_are_not(prepared: dict[str, object]) -> None:
+    cut = partial_evidence(prepared["small_cut"], prepared["whole"])
+    assert AUTO_AREA_RATIO < cut.area_ratio <= AUTO_CUT_RATIO and cut.rim_share >= AUTO_RIM_SHARE
+    assert cut.partial and "(a cut)" in cut.reason
+    drop = partial_evidence(prepared["dropouts"], prepared["whole"])
+    assert drop.area_ratio <= AUTO_CUT_RATIO and drop.rim_share < AUTO_RIM_SHARE and not drop.partial
+    assert partial_evidence(prepared["dropouts"], prepared["whole"], min_rim_share=0.0).partial
+    assert not partial_evidence(prepared["small_cut"], prepared["whole"], cut_ratio=0.85).partial
 
 
 def test_glued_contacts_are_found(prepared: dict[str, object]) -> None:
@@ -77,10 +89,12 @@ def test_a_closed_shape_in_other_units_is_whole(shapes: dict[str, Mesh]) -> None
 def test_thresholds_are_validated(prepared: dict[str, object]) -> None:
     a, b = prepared["cut"], prepared["whole"]
     for kw in ({"max_area_ratio": 0.0}, {"max_area_ratio": 1.5}, {"max_area_ratio": float("nan")},
+               {"cut_ratio": 0.0}, {"min_rim_share": 1.5}, {"min_rim_share": float("nan")},
                {"min_boundary": -1.0}, {"min_boundary": float("inf")}):
         with pytest.raises(PartialMatchingError):
             partial_evidence(a, b, **kw)
     for bad in ({"enabled": "maybe"}, {"enabled": 1}, {"auto_area_ratio": 0.0}, {"auto_area_ratio": 1.2},
+                {"auto_cut_ratio": 2.0}, {"auto_rim_share": -0.5},
                 {"auto_boundary": -0.1}, {"auto_boundary": "long"}):
         with pytest.raises(ConfigError):
             Pipeline({"partial": bad})
@@ -95,7 +109,7 @@ def test_auto_mode_runs_on_the_part_only(shapes: dict[str, Mesh], prepared: dict
     np.testing.assert_array_equal(res.correspondences.source, on.correspondences.source)
     np.testing.assert_array_equal(res.dense, on.dense)           # the same as the mode asked for
     assert not off.match(prepared["cut"], prepared["whole"]).partial
-    for name in ("whole", "holes"):                               # whole shapes: as with the mode off
+    for name in ("whole", "holes", "dropouts"):                   # whole shapes: as with the mode off
         a, b = auto.match(prepared[name], prepared["whole"]), off.match(prepared[name], prepared["whole"])
         assert not a.partial and not any("partial mode" in w for w in a.warnings)
         np.testing.assert_array_equal(a.correspondences.target, b.correspondences.target)

@@ -157,6 +157,8 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
             raise ConfigError(f"The 'enabled' parameter of {owner} must be true, false or \"auto\". "
                               f"Got {out['enabled']!r} instead.")
         check_float(owner, "auto_area_ratio", out["auto_area_ratio"], low=0.0, high=1.0, closed="right")
+        check_float(owner, "auto_cut_ratio", out["auto_cut_ratio"], low=0.0, high=1.0, closed="right")
+        check_float(owner, "auto_rim_share", out["auto_rim_share"], low=0.0, high=1.0)
         check_float(owner, "auto_boundary", out["auto_boundary"], low=0.0)
         check_bool(owner, "grow", out["grow"])
         check_float(owner, "sharpness", out["sharpness"], low=0.0, closed="neither")

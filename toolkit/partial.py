@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from ._arrays import readonly, set_frozen
 from .errors import HiercorrError
 from .mesh import Mesh
-from .partial_detect import AUTO_AREA_RATIO, AUTO_BOUNDARY
+from .partial_detect import AUTO_AREA_RATIO, AUTO_BOUNDARY, AUTO_CUT_RATIO, AUTO_RIM_SHARE
 from .qap import replicator_dynamics
 
 __all__ = [
@@ -369,15 +369,17 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
 
 
 PARTIAL_DEFAULTS: dict[str, object] = {
-    "enabled": "auto", "auto_area_ratio": AUTO_AREA_RATIO, "auto_boundary": AUTO_BOUNDARY, "sharpness": 3.0, "tolerance": 0.03, "grow": True,
+    "enabled": "auto", "auto_area_ratio": AUTO_AREA_RATIO, "auto_cut_ratio": AUTO_CUT_RATIO,
+    "auto_rim_share": AUTO_RIM_SHARE, "auto_boundary": AUTO_BOUNDARY, "sharpness": 3.0, "tolerance": 0.03, "grow": True,
     "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "border_radius": 0.05, "min_trust": 0.5,
     "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic", "weld_cut": True,
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
 ``enabled``, ``true`` (``hiercorr match --partial``), ``false`` (the paper's behaviour) or
 ``"auto"``: per pair, when :func:`hiercorr.partial_detect.partial_evidence` finds a part (the
-source keeps at most ``auto_area_ratio`` of the target's area and has a boundary loop at least
-``auto_boundary`` long) or glued contacts (the genera differ);
+source has a boundary loop at least ``auto_boundary`` long and keeps at most ``auto_area_ratio``
+of the target's area, or at most ``auto_cut_ratio`` with that loop holding ``auto_rim_share``
+of its boundary) or glued contacts (the genera differ);
 ``sharpness`` of the consistency game per median keypoint distance (3: a left/right-mixed
 core of a cut centaur, which 2 let through, splits, while TOPKIDS keeps its figure; 2 was the
 third and fourth sessions' value: docs/paper-reading.md, "Issue 15, fifth session"); ``tolerance``, the largest

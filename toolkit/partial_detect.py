@@ -8,15 +8,18 @@ with ``area_ratio = "none"``, and a part given as the target a swap (a warning s
 ``[partial] enabled = "auto"`` (the default) the pipeline asks :func:`partial_evidence` per pair
 and runs the mode when one of two signs is there:
 
-- **a part**: the source keeps at most ``max_area_ratio`` of the target's area (the partial
-  mode's own measure, :func:`hiercorr.partial_scale.area_ratio`: both shapes in one unit) *and*
-  has a boundary loop at least ``min_boundary`` long (unit-area units), i.e. a cut or a view's
-  rim, not a closed shape in another unit or the eyes and mouth of a scan;
+- **a part**: the source has a boundary loop at least ``min_boundary`` long (unit-area units:
+  a cut or a view's rim, not the eyes and mouth of a scan nor a closed shape in another unit)
+  and keeps at most ``max_area_ratio`` of the target's area (the partial mode's own measure,
+  :func:`hiercorr.partial_scale.area_ratio`: both shapes in one unit); or, a smaller loss, at
+  most ``cut_ratio`` of it with that longest loop holding at least ``min_rim_share`` of the
+  whole boundary (one rim: a cut, not the many small holes of a scan's dropouts);
 - **glued contacts**: the two working meshes differ in genus (a handle the other lacks).
 
 Holes of a whole shape keep most of its area (SHREC'10 holes and micro-holes: 0.87-0.995 of
-it), so they leave the mode off. The two thresholds are calibrated constants
-(:data:`AUTO_AREA_RATIO`, :data:`AUTO_BOUNDARY`; docs/calibration.md, "Eleventh session").
+it), and many small holes spread the boundary over many loops, so they leave the mode off. The
+thresholds are calibrated constants (:data:`AUTO_AREA_RATIO`, :data:`AUTO_CUT_RATIO`,
+:data:`AUTO_RIM_SHARE`, :data:`AUTO_BOUNDARY`; docs/calibration.md, "Eleventh session").
 """
 
 from __future__ import annotations
@@ -29,18 +32,30 @@ from .errors import PartialMatchingError
 from .prepared import PreparedShape
 from .welds import boundary_lengths, surface_genus
 
-__all__ = ["AUTO_AREA_RATIO", "AUTO_BOUNDARY", "PartialEvidence", "partial_evidence"]
+__all__ = ["AUTO_AREA_RATIO", "AUTO_CUT_RATIO", "AUTO_RIM_SHARE", "AUTO_BOUNDARY", "PartialEvidence",
+           "partial_evidence"]
 
 log = logging.getLogger(__name__)
 
 AUTO_AREA_RATIO = 0.85
-"""The largest share of the target's area a source may keep and be taken as a part. Chosen on
-wolf, dog and centaur, checked on horse, cat and gorilla (docs/calibration.md, "Eleventh
-session"): the SHREC'10-style holes and micro-holes keep 0.871-0.995 of the area (on them the
-mode is no better: 0.0145 -> 0.0147 dense on the calibration classes, 0.0085 -> 0.0293 on the
-held-out horse), cuts, balls and views removing 25% or more keep <= 0.746 (the default fails
-them: dense 0.26-0.28, the mode 0.02-0.07). 0.90 would also take the 10% cuts (0.870-0.898),
-and with them holes of strength 5 and micro-holes of 4-5: level on the held-out classes."""
+"""The largest share of the target's area a source may keep and be taken as a part whatever its
+boundary looks like: cuts, balls and views removing 25% or more keep <= 0.746 (the default fails
+them: dense 0.26-0.28, the mode 0.01-0.10), the SHREC'10-style holes and micro-holes >= 0.871.
+docs/calibration.md, "Eleventh session"."""
+
+AUTO_CUT_RATIO = 0.92
+"""The largest share of the target's area a source may keep and be taken as a part when one rim
+holds most of its boundary (:data:`AUTO_RIM_SHARE`): the 10% parts keep 0.870-0.898 (the mode
+0.013 dense against the default's 0.030), holes of strength 5 0.871-0.902 (the mode 0.023 against
+0.028), strength 4 0.934-0.956. Chosen on wolf, dog and centaur (0.0336 -> 0.0298 dense over
+their 72 parts, holes and glued pairs, against the single threshold), checked on horse, cat and
+gorilla (0.0188 -> 0.0173); 0.90-0.95 are level."""
+
+AUTO_RIM_SHARE = 0.2
+"""The least share of the source's whole boundary length its longest loop must hold for the
+second test (:data:`AUTO_CUT_RATIO`): a scan's dropouts (SHREC'10 micro-holes: 22-630 loops, the
+longest <= 0.09 of the boundary; the mode costs them 0.006-0.012 -> 0.02-0.16) fail it, every
+generated part (>= 0.35) and hole pattern (>= 0.32) passes. 0.1-0.3 are level."""
 
 AUTO_BOUNDARY = 0.2
 """The shortest boundary loop (unit-area units, i.e. a fraction of sqrt(area)) that counts as a
@@ -64,6 +79,8 @@ class PartialEvidence:
         Source area / target area in the user's units.
     longest_boundary : float
         The source's longest boundary loop, unit-area units (0 for a closed source).
+    rim_share : float
+        Its share of the source's whole boundary length (0 for a closed source).
     genus : tuple of int
         Genus of the source's and the target's working meshes.
     target_is_part : bool
@@ -75,16 +92,19 @@ class PartialEvidence:
     reason: str
     area_ratio: float
     longest_boundary: float
+    rim_share: float
     genus: tuple[int, int]
     target_is_part: bool = False
 
 
-def _longest(shape: PreparedShape) -> float:
+def _rim(shape: PreparedShape) -> tuple[float, float]:
+    """The longest boundary loop of the working mesh and its share of the whole boundary."""
     lengths = boundary_lengths(shape.mesh)
-    return float(lengths[0]) if lengths.size else 0.0
+    return (float(lengths[0]), float(lengths[0] / lengths.sum())) if lengths.size else (0.0, 0.0)
 
 
 def partial_evidence(source: PreparedShape, target: PreparedShape, *, max_area_ratio: float = AUTO_AREA_RATIO,
+                     cut_ratio: float = AUTO_CUT_RATIO, min_rim_share: float = AUTO_RIM_SHARE,
                      min_boundary: float = AUTO_BOUNDARY) -> PartialEvidence:
     """Measure a pair for the signs of a part or of glued contacts (see the module docstring).
 
@@ -92,8 +112,10 @@ def partial_evidence(source: PreparedShape, target: PreparedShape, *, max_area_r
     ----------
     source, target : PreparedShape
         Working meshes at unit area, with their scales (``PreparedShape.scale``).
-    max_area_ratio : float
+    max_area_ratio, cut_ratio : float
         In (0, 1].
+    min_rim_share : float
+        In [0, 1].
     min_boundary : float
         >= 0.
 
@@ -106,23 +128,37 @@ def partial_evidence(source: PreparedShape, target: PreparedShape, *, max_area_r
     PartialMatchingError
         On thresholds out of range or a non-positive shape scale.
     """
-    if not 0.0 < max_area_ratio <= 1.0 or not math.isfinite(max_area_ratio):
-        raise PartialMatchingError(f"max_area_ratio must be in (0, 1], got {max_area_ratio!r}")
+    for name, value in (("max_area_ratio", max_area_ratio), ("cut_ratio", cut_ratio)):
+        if not 0.0 < value <= 1.0:
+            raise PartialMatchingError(f"{name} must be in (0, 1], got {value!r}")
+    if not 0.0 <= min_rim_share <= 1.0:
+        raise PartialMatchingError(f"min_rim_share must be in [0, 1], got {min_rim_share!r}")
     if not min_boundary >= 0.0 or not math.isfinite(min_boundary):
         raise PartialMatchingError(f"min_boundary must be a finite number >= 0, got {min_boundary!r}")
     if not (source.scale > 0 and target.scale > 0):
         raise PartialMatchingError(f"shape scales must be positive, got {source.scale!r} and {target.scale!r}")
     ratio = (source.scale / target.scale) ** 2
     genus = (surface_genus(source.mesh), surface_genus(target.mesh))
-    rim_s, rim_t = _longest(source), _longest(target)
+    (rim_s, share_s), (rim_t, share_t) = _rim(source), _rim(target)
+
+    def part(f: float, rim: float, share: float) -> str:
+        """Why a shape keeping ``f`` of the other's area, with this rim, is a part ("" if it is not)."""
+        if rim < min_boundary:
+            return ""
+        if f <= max_area_ratio:
+            return f"keeps {f:.2f} of the target's area and has a boundary loop of {rim:.2f} x sqrt(area)"
+        if f <= cut_ratio and share >= min_rim_share:
+            return (f"keeps {f:.2f} of the target's area and one boundary loop of {rim:.2f} x sqrt(area) holds "
+                    f"{share:.0%} of its boundary (a cut)")
+        return ""
+
     reason = ""
     if genus[0] != genus[1]:
         reason = f"the shapes differ in genus ({genus[0]} and {genus[1]}: glued contacts)"
-    elif ratio <= max_area_ratio and rim_s >= min_boundary:
-        reason = (f"the source keeps {ratio:.2f} of the target's area and has a boundary loop of "
-                  f"{rim_s:.2f} x sqrt(area): a part")
-    target_part = not reason and 1.0 / ratio <= max_area_ratio and rim_t >= min_boundary
-    log.info("partial evidence: area ratio %.3f, longest boundary %.3f / %.3f, genus %d / %d -> %s",
-             ratio, rim_s, rim_t, genus[0], genus[1], reason or "whole shapes")
+    elif why := part(ratio, rim_s, share_s):
+        reason = f"the source {why}: a part"
+    target_part = not reason and bool(part(1.0 / ratio, rim_t, share_t))  # the same test, roles swapped
+    log.info("partial evidence: area ratio %.3f, longest boundary %.3f / %.3f (share %.2f / %.2f), genus %d / %d "
+             "-> %s", ratio, rim_s, rim_t, share_s, share_t, genus[0], genus[1], reason or "whole shapes")
     return PartialEvidence(partial=bool(reason), reason=reason, area_ratio=float(ratio), longest_boundary=rim_s,
-                           genus=genus, target_is_part=bool(target_part))
+                           rim_share=share_s, genus=genus, target_is_part=target_part)

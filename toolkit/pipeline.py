@@ -421,13 +421,14 @@ class Pipeline:
             return bool(part["enabled"]), []
         from .partial_detect import partial_evidence
 
-        ev = partial_evidence(a, b, max_area_ratio=part["auto_area_ratio"], min_boundary=part["auto_boundary"])
+        ev = partial_evidence(a, b, max_area_ratio=part["auto_area_ratio"], cut_ratio=part["auto_cut_ratio"],
+                              min_rim_share=part["auto_rim_share"], min_boundary=part["auto_boundary"])
         if ev.partial:
             return True, [f"partial mode on ([partial] enabled = \"auto\"): {ev.reason}; matches without a "
                           "consistent target are left unmatched (enabled = false turns this off)"]
         if ev.target_is_part:
-            return False, [f"the target keeps {1 / ev.area_ratio:.2f} of the source's area and has a long boundary: "
-                           "it looks like a part of the source; the partial mode expects the part as the source "
+            return False, [f"the target keeps {1 / ev.area_ratio:.2f} of the source's area and has a long rim: it "
+                           "looks like a part of the source; the partial mode expects the part as the source "
                            "(swap the two shapes)"]
         return False, []
 
