@@ -107,6 +107,20 @@ def _boundary_loops(edges: NDArray[np.int64], face_edges: NDArray[np.int64], n: 
     return loop_of, int(loop.max()) + 1
 
 
+def _mesh_boundary(mesh: Mesh) -> tuple[NDArray[np.int64], NDArray[np.int64], int]:
+    """The boundary edges (indices into :attr:`Mesh.edges`), the loop each lies on, and the number
+    of loops; read from the mesh's cached edges, so a shape met in many pairs pays once."""
+    border = np.flatnonzero(mesh.edge_face_counts == 1)
+    if border.size == 0:
+        return border, border, 0
+    be = mesh.edges[border]
+    n = mesh.n_vertices
+    g = sp.coo_matrix((np.ones(len(be)), (be[:, 0], be[:, 1])), shape=(n, n))
+    _, label = csgraph.connected_components(g, directed=False)
+    _, loop = np.unique(label[be[:, 0]], return_inverse=True)
+    return border, loop.astype(np.int64), int(loop.max()) + 1
+
+
 def boundary_lengths(mesh: Mesh) -> NDArray[np.float64]:
     """Length of each boundary loop of ``mesh`` (its units), longest first.
 
@@ -119,14 +133,10 @@ def boundary_lengths(mesh: Mesh) -> NDArray[np.float64]:
     (b,) float64
         One entry per boundary loop (empty for a closed mesh).
     """
-    edges, face_edges = _edges(mesh.faces, mesh.n_vertices)
-    loop_of, n_loops = _boundary_loops(edges, face_edges, mesh.n_vertices)
+    border, loop, n_loops = _mesh_boundary(mesh)
     if n_loops == 0:
         return np.zeros(0)
-    on = loop_of >= 0
-    v = mesh.vertices
-    length = np.linalg.norm(v[edges[on, 0]] - v[edges[on, 1]], axis=1)
-    per_loop = np.bincount(loop_of[on], weights=length, minlength=n_loops).astype(np.float64)
+    per_loop = np.bincount(loop, weights=mesh.edge_lengths[border], minlength=n_loops).astype(np.float64)
     return np.sort(per_loop)[::-1]
 
 
@@ -148,10 +158,9 @@ def surface_genus(mesh: Mesh) -> int:
     after repair: on a raw mesh, two boundary loops that touch at a vertex count as one, which
     reads as a handle (single-view TOSCA parts do this before repair, not after).
     """
-    edges, face_edges = _edges(mesh.faces, mesh.n_vertices)
-    _, n_loops = _boundary_loops(edges, face_edges, mesh.n_vertices)
-    used = np.unique(mesh.faces)
-    chi = used.size - len(edges) + len(mesh.faces) + n_loops
+    n_loops = _mesh_boundary(mesh)[2]
+    used = int(np.count_nonzero(np.bincount(mesh.faces.ravel(), minlength=mesh.n_vertices)))
+    chi = used - len(mesh.edges) + len(mesh.faces) + n_loops
     return max(0, (2 - chi) // 2)
 
 
