@@ -118,6 +118,12 @@ def test_auto_mode_runs_on_the_part_only(shapes: dict[str, Mesh], prepared: dict
     assert not rev.partial and any("looks like a part of the source" in w for w in rev.warnings)
 
 
+def test_the_decision_is_logged(prepared: dict[str, object], caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level("WARNING", logger="hiercorr"):
+        Pipeline(CFG).match(prepared["cut"], prepared["whole"])
+    assert any(r.getMessage().startswith("partial mode on") for r in caplog.records)
+
+
 def test_cli_partial_flags() -> None:
     p = build_parser()
     assert _pipeline(p.parse_args(["match", "a.off", "b.off"])).config["partial"]["enabled"] == "auto"

@@ -388,10 +388,10 @@ class Pipeline:
         tgt = b.keypoint_vertices_original[pairs.target]
         corr = Correspondences(src, tgt, pairs.level, pairs.cost)
         timings["solver"] = found.solver_seconds
-        warnings = [f"source: {w}" for w in a.warnings] + [f"target: {w}" for w in b.warnings]
+        warnings = [f"source: {w}" for w in a.warnings] + [f"target: {w}" for w in b.warnings] + notes + weld_warnings
         for w in warnings:  # the matcher logged its own as they happened
             log.warning("%s", w)
-        warnings += notes + list(found.warnings) + weld_warnings
+        warnings += list(found.warnings)
         slots = {id(s.basis): s.basis for s in (a, b)}.values()  # one slot when a shape meets itself
         before = sum(slot.seconds for slot in slots)
         with _timed(timings, "refine"):  # seeded by the pairs kept (after the partial filter)
