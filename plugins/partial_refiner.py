@@ -25,8 +25,14 @@ from hiercorr.errors import ConfigError, RefinementError
 from hiercorr.evaluation import geodesic_solver
 from hiercorr.fmap import candidate_lists, grid_sample, sampled_pointwise_map
 from hiercorr.hookspecs import hookimpl
-from hiercorr.params import check_bool, check_float
-from hiercorr.partial_fmap import landmark_distance_map, slanted_landmark_map, slanted_size, slanted_zoomout
+from hiercorr.params import check_bool, check_float, check_int
+from hiercorr.partial_fmap import (
+    landmark_distance_map,
+    round_trip_landmarks,
+    slanted_landmark_map,
+    slanted_size,
+    slanted_zoomout,
+)
 from hiercorr.plugins.refiners import SpectralRefinerParameters, landmark_vertices
 
 if TYPE_CHECKING:
@@ -157,6 +163,14 @@ class LandmarkDistanceRefiner:
         with those handles cut (:func:`hiercorr.welds.cut_handles`; a vertex on a cut band takes
         the field of the nearest kept vertex), as the partial mode's matching does; not applied
         with a solver that needs the spectrum. False: the fifth session's refiner.
+    grow_rounds : int
+        Rounds of :func:`hiercorr.partial_fmap.round_trip_landmarks`: landmarks added where the
+        map sent there and back comes home, then the map again (0: the seeds alone, the tenth
+        session's refiner). 1 and 2 are level (docs/calibration.md, "Eleventh session").
+    grow_landmarks : int
+        Landmarks added per round, at most.
+    grow_tolerance : float
+        Round-trip distance (unit-area units) below which a vertex may become a landmark.
     """
 
     name: ClassVar[str] = "partial_geodesic"
@@ -164,6 +178,9 @@ class LandmarkDistanceRefiner:
     area_ratio: float = 0.0
     pin_landmarks: bool = True
     weld_cut: bool = True
+    grow_rounds: int = 1
+    grow_landmarks: int = 40
+    grow_tolerance: float = 0.02
 
     def __post_init__(self) -> None:
         owner = f"refiner {self.name!r}"
@@ -176,6 +193,9 @@ class LandmarkDistanceRefiner:
         check_float(owner, "area_ratio", self.area_ratio, low=0.0, high=1.0)
         check_bool(owner, "pin_landmarks", self.pin_landmarks)
         check_bool(owner, "weld_cut", self.weld_cut)
+        check_int(owner, "grow_rounds", self.grow_rounds, low=0)
+        check_int(owner, "grow_landmarks", self.grow_landmarks, low=1)
+        check_float(owner, "grow_tolerance", self.grow_tolerance, low=0.0, closed="neither")
 
     def refine(self, source: "PreparedShape", target: "PreparedShape",
                matches: "KeypointMatches") -> NDArray[np.int64]:
@@ -200,26 +220,33 @@ class LandmarkDistanceRefiner:
                 return np.asarray(solver.distances(shape.mesh, sources, shape.refine_spectrum), dtype=np.float64)
             return np.asarray(solver.distances(shape.mesh, sources), dtype=np.float64)
 
-        def cut_fields(shape: "PreparedShape", other: "PreparedShape", sources: NDArray[np.int64]) -> NDArray[np.float64]:
+        def cut_fields(shape: "PreparedShape", other: "PreparedShape") -> Callable[[NDArray[np.int64]], NDArray[np.float64]]:
+            """The distance fields of ``shape`` from given vertices (its handles ``other`` lacks cut)."""
             genus = surface_genus(other.mesh)
             if spectral or not self.weld_cut or surface_genus(shape.mesh) <= genus:
-                return fields(shape, sources)
+                return lambda sources: fields(shape, sources)
             from scipy.spatial import cKDTree
 
             cut = cut_handles(shape.mesh, genus)
             nearest = cKDTree(cut.mesh.vertices).query(shape.mesh.vertices)[1]  # kept vertices: themselves
-            d = np.asarray(solver.distances(cut.mesh, nearest[sources]), dtype=np.float64)
-            return d[:, nearest]
+            return lambda sources: np.asarray(solver.distances(cut.mesh, nearest[sources]), dtype=np.float64)[:, nearest]
 
         f = _area_ratio(source, target, self.area_ratio)
         with threadpool_limits(1):
-            da = cut_fields(source, target, pa) * np.sqrt(f)
-            db = cut_fields(target, source, pb)
+            field_a, field_b = cut_fields(source, target), cut_fields(target, source)
+            da, db = field_a(pa) * np.sqrt(f), field_b(pb)
             try:
+                for _ in range(self.grow_rounds):  # more landmarks where the map is sure of itself
+                    new_a, new_b = round_trip_landmarks(da, db, source.mesh.vertices, self.grow_landmarks,
+                                                        self.grow_tolerance, np.sqrt(f))
+                    if new_a.size == 0:
+                        break
+                    da, db = np.vstack([da, field_a(new_a) * np.sqrt(f)]), np.vstack([db, field_b(new_b)])
                 out = landmark_distance_map(da, db)
             except FunctionalMapError as exc:
                 raise RefinementError(f"partial_geodesic refiner: {exc}") from None
-        log.info("partial_geodesic refiner: %d landmarks (area ratio %.3f)", pa.size, f)
+        log.info("partial_geodesic refiner: %d landmarks, %d of them grown (area ratio %.3f)", da.shape[0],
+                 da.shape[0] - pa.size, f)
         if self.pin_landmarks:
             out[pa] = pb
         return out

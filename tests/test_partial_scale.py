@@ -10,7 +10,14 @@ from scipy.spatial import cKDTree
 from hiercorr import ConfigError, Mesh, Pipeline
 from hiercorr.errors import FunctionalMapError, PartialMatchingError, RefinementError
 from hiercorr.fmap import pointwise_map
-from hiercorr.partial_fmap import landmark_distance_map, slanted_landmark_map, slanted_size, slanted_zoomout
+from hiercorr.partial_fmap import (
+    GROW_SPACING,
+    landmark_distance_map,
+    round_trip_landmarks,
+    slanted_landmark_map,
+    slanted_size,
+    slanted_zoomout,
+)
 from hiercorr.partial_scale import area_ratio, has_boundary, in_target_units, rescaled_descriptors
 from hiercorr.plugins.partial_refiner import LandmarkDistanceRefiner, PartialFunctionalMapRefiner
 from hiercorr.results import Correspondences, KeypointMatches
@@ -156,6 +163,42 @@ def test_landmark_distance_map_recovers_a_cut(cut_pair: tuple) -> None:
         landmark_distance_map(da, db[:-1])
     with pytest.raises(FunctionalMapError):
         landmark_distance_map(np.full_like(da, np.inf), db)
+
+
+def test_round_trip_landmarks_spread_where_the_map_comes_home(cut_pair: tuple) -> None:
+    from hiercorr.plugins.geodesics import HeatGeodesics
+
+    part, whole, truth, _ = cut_pair
+    land = np.random.default_rng(2).choice(part.n_vertices, 8, replace=False)
+    da, db = HeatGeodesics().distances(part, land), HeatGeodesics().distances(whole, truth[land])
+    src, tgt = round_trip_landmarks(da, db, part.vertices, 25, 0.02 * np.sqrt(part.area))
+    assert 0 < src.size <= 25 and src.dtype == np.int64 and tgt.shape == src.shape
+    np.testing.assert_array_equal(tgt, landmark_distance_map(da, db)[src])      # each pick's own image
+    pts = part.vertices[src]
+    gaps = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(src.size) * 1e9
+    assert gaps.min() > GROW_SPACING                                             # spread apart
+    assert not np.isin(src, land).any()
+    err = np.linalg.norm(whole.vertices[tgt] - whole.vertices[truth[src]], axis=1) / np.sqrt(whole.area)
+    assert np.median(err) < 0.02                                                 # trusted images are right
+    none = round_trip_landmarks(da, db, part.vertices, 25, 1e-12)                # nothing comes home exactly
+    assert none[0].size <= src.size
+    assert round_trip_landmarks(da, db, part.vertices, 0, 1.0)[0].size == 0
+
+
+def test_grown_landmarks_do_not_hurt_the_cut(prepared: tuple, cut_pair: tuple) -> None:
+    part, whole, truth, sym = cut_pair
+    a, b = prepared
+    kp = Pipeline({**CFG, "partial": {"enabled": True}}).match(a, b).keypoint_pairs   # the filter's pairs
+    pairs = KeypointMatches(pairs=Correspondences(kp[:, 0], kp[:, 1], np.zeros(len(kp), np.int64), np.zeros(len(kp))))
+    errs = []
+    for rounds in (0, 1):
+        out = b.to_original[LandmarkDistanceRefiner(grow_rounds=rounds).refine(a, b, pairs)[a.from_original]]
+        errs.append(min(np.mean(np.linalg.norm(whole.vertices[out] - whole.vertices[m], axis=1))
+                        for m in (truth, sym[truth])) / np.sqrt(whole.area))
+    assert errs[1] <= errs[0] + 0.005 and errs[1] < 0.05
+    for bad in ({"grow_rounds": -1}, {"grow_landmarks": 0}, {"grow_tolerance": 0.0}, {"grow_rounds": 1.5}):
+        with pytest.raises(ConfigError):
+            LandmarkDistanceRefiner(**bad)
 
 
 def test_refiner_pins_seeds_and_validates(prepared: tuple) -> None:

@@ -22,7 +22,10 @@ nothing on the part), so it is not a near neighbour of any source row.
 to the target vertex whose distances to the seed's target landmarks best match its own
 distances to the source landmarks. A part keeps the distances of the whole wherever shortest
 paths do not cross the missing region, so the map cannot wander onto the missing part the way
-a spectral map (whose basis a cut changes globally) does.
+a spectral map (whose basis a cut changes globally) does. Far from a compact set of landmarks
+the distance profiles of a ring of vertices look alike; :func:`round_trip_landmarks` picks
+more landmarks where the map is sure of itself (a vertex sent there and back comes home),
+spread as far from the others as it can, for a second map.
 """
 
 from __future__ import annotations
@@ -35,7 +38,8 @@ from numpy.typing import NDArray
 from .errors import FunctionalMapError
 from .fmap import fit_functional_map, landmark_coefficients, nearest_rows, zoomout
 
-__all__ = ["slanted_size", "slanted_landmark_map", "slanted_zoomout", "landmark_distance_map"]
+__all__ = ["slanted_size", "slanted_landmark_map", "slanted_zoomout", "landmark_distance_map", "round_trip_landmarks",
+           "GROW_SPACING"]
 
 log = logging.getLogger(__name__)
 
@@ -151,3 +155,56 @@ def landmark_distance_map(dist_a: NDArray[np.float64], dist_b: NDArray[np.float6
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
         raise FunctionalMapError("landmark distances must be finite (is each mesh connected?)")
     return nearest_rows(a.T.astype(np.float32), b.T.astype(np.float32))
+
+
+GROW_SPACING = 0.05
+"""The least distance (unit-area units) a landmark added by :func:`round_trip_landmarks` keeps
+from the landmarks before it: closer ones add no new direction to the profiles. Not varied."""
+
+
+def round_trip_landmarks(dist_a: NDArray[np.float64], dist_b: NDArray[np.float64], vertices_a: NDArray[np.float64],
+                         n_new: int, tolerance: float, scale: float = 1.0) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """New landmark pairs from a landmark-distance map that is sure of itself.
+
+    The map of :func:`landmark_distance_map` is run both ways; a source vertex whose image is
+    sent back within ``tolerance`` of it (Euclidean, the source's units) is a candidate, and up
+    to ``n_new`` candidates are taken by farthest-point sampling from the landmarks (their
+    distance read from ``dist_a``), none closer than :data:`GROW_SPACING` to one before.
+
+    Parameters
+    ----------
+    dist_a : (m, na) float64
+        Distances from the source landmarks to every source vertex, in the target's units.
+    dist_b : (m, nb) float64
+        Distances from the corresponding target landmarks to every target vertex.
+    vertices_a : (na, 3) float64
+        Source vertex positions (the units of ``tolerance`` and of ``dist_a / scale``).
+    n_new : int
+        At most this many new pairs.
+    tolerance : float
+        Largest round-trip distance of a candidate.
+    scale : float
+        ``dist_a`` is in the source's units times this (the area ratio's square root).
+
+    Returns
+    -------
+    source, target : (k,) int64
+        The new pairs, k <= n_new (source vertex, its image), in the order they were picked.
+    """
+    a, b = np.asarray(dist_a, dtype=np.float32), np.asarray(dist_b, dtype=np.float32)
+    va = np.asarray(vertices_a, dtype=np.float64)
+    fwd = nearest_rows(a.T, b.T)
+    back = nearest_rows(b.T, a.T)
+    ok = np.flatnonzero(np.linalg.norm(va - va[back[fwd]], axis=1) < tolerance)
+    picks: list[int] = []
+    if ok.size:
+        gap = np.asarray(dist_a, dtype=np.float64)[:, ok].min(axis=0) / scale
+        for _ in range(max(int(n_new), 0)):
+            i = int(np.argmax(gap))  # the first of equal gaps: deterministic
+            if gap[i] <= GROW_SPACING:
+                break
+            picks.append(int(ok[i]))
+            gap = np.minimum(gap, np.linalg.norm(va[ok] - va[ok[i]], axis=1))
+    src = np.asarray(picks, dtype=np.int64)
+    return src, fwd[src].astype(np.int64)
+
