@@ -131,3 +131,17 @@ def test_cli_partial_flags() -> None:
     assert _pipeline(p.parse_args(["match", "a.off", "b.off", "--no-partial"])).config["partial"]["enabled"] is False
     with pytest.raises(SystemExit):
         p.parse_args(["match", "a.off", "b.off", "--partial", "--no-partial"])
+
+
+def test_bench_report_counts_the_pairs_in_partial_mode(tmp_path) -> None:
+    from hiercorr.bench.report import COLUMNS, table_by_manifest, write_reports
+
+    rows = [{"method": "hierarchical", "manifest": "m", "source": s, "target": "t", "transformation": "partial",
+             "strength": 1, "status": "ok", "M": 3, "error_normalised": 0.02, "partial": on}
+            for s, on in (("a", True), ("b", False), ("c", True))]
+    header, body = table_by_manifest(rows)
+    assert body[0][header.index("partial mode")] == 2 and body[0][header.index("ok")] == 3
+    assert "partial" in COLUMNS
+    write_reports(rows, tmp_path)
+    assert "partial mode" in (tmp_path / "summary.md").read_text()
+    assert "partial" in (tmp_path / "results.csv").read_text().splitlines()[0].split(",")

@@ -18,7 +18,7 @@ __all__ = ["write_reports", "strength_columns", "table_by_method", "table_by_tra
 COLUMNS = ["method", "manifest", "source", "target", "transformation", "strength", "status", "M",
            "n_evaluated", "coverage", "error", "error_normalised", "symmetric", "seed_error_normalised",
            "dense_error", "dense_error_normalised", "dense_n_evaluated", "prepare_source_s",
-           "prepare_target_s", "matching_s", "solver_s", "refine_s", "refine_basis_s", "message"]
+           "prepare_target_s", "matching_s", "solver_s", "refine_s", "refine_basis_s", "partial", "message"]
 
 THRESHOLDS = np.linspace(0.0, 0.25, 51)
 """Normalised geodesic error thresholds of the cumulative curves (fractions of sqrt(area))."""
@@ -91,9 +91,10 @@ def table_by_method(rows: Sequence[dict[str, Any]], key: str = "error_normalised
 
 def table_by_manifest(rows: Sequence[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]:
     """Mean normalised errors per data set and method: sparse pairs, the matcher's seed pairs
-    before refinement, the dense map; and the refinement time."""
-    header = ["manifest", "method", "sparse", "sparse before refine", "dense", "refine s", "refine_basis s", "ok",
-              "failed"]
+    before refinement, the dense map; the refinement time; how many pairs ran in partial mode
+    (``[partial] enabled = "auto"`` decides per pair)."""
+    header = ["manifest", "method", "sparse", "sparse before refine", "dense", "refine s", "refine_basis s",
+              "partial mode", "ok", "failed"]
     body = []
     for man in sorted({r["manifest"] for r in rows}):
         for method in sorted({r["method"] for r in rows if r["manifest"] == man}):
@@ -102,8 +103,8 @@ def table_by_manifest(rows: Sequence[dict[str, Any]]) -> tuple[list[str], list[l
             body.append([man, method, _mean(r.get("error_normalised") for r in ok),
                          _mean(r.get("seed_error_normalised") for r in ok),
                          _mean(r.get("dense_error_normalised") for r in ok),
-                         _mean(r.get("refine") for r in ok), _total(r.get("refine_basis") for r in ok), len(ok),
-                         len(mine) - len(ok)])
+                         _mean(r.get("refine") for r in ok), _total(r.get("refine_basis") for r in ok),
+                         sum(bool(r.get("partial")) for r in ok), len(ok), len(mine) - len(ok)])
     return header, body
 
 
