@@ -25,10 +25,10 @@ from hiercorr import Pipeline
 from hiercorr.bench.manifest import load_manifest
 from hiercorr.partial_detect import (
     AUTO_AREA_RATIO,
-    AUTO_BOUNDARY,
     AUTO_CUT_RATIO,
     AUTO_RIM_SHARE,
     PartialEvidence,
+    part_reason,
     partial_evidence,
 )
 
@@ -63,10 +63,8 @@ def _results(paths: Sequence[str]) -> dict[tuple[str, str], Row]:
 
 def _fires(ev: PartialEvidence, area: float, cut: float = AUTO_CUT_RATIO, share: float = AUTO_RIM_SHARE) -> bool:
     """The rule of :func:`partial_evidence` at other area thresholds (the rim's as set)."""
-    if ev.genus[0] != ev.genus[1]:
-        return True
-    return ev.longest_boundary >= AUTO_BOUNDARY and (
-        ev.area_ratio <= area or (ev.area_ratio <= cut and ev.rim_share >= share))
+    return ev.genus[0] != ev.genus[1] or bool(part_reason(ev.area_ratio, ev.longest_boundary, ev.rim_share,
+                                                          max_area_ratio=area, cut_ratio=cut, min_rim_share=share))
 
 
 def _mean(rows: list[Row], key: str) -> float:

@@ -35,7 +35,7 @@ from .prepared import PreparedShape
 from .welds import boundary_lengths, surface_genus
 
 __all__ = ["AUTO_AREA_RATIO", "AUTO_CUT_RATIO", "AUTO_RIM_SHARE", "AUTO_BOUNDARY", "PartialEvidence",
-           "partial_evidence"]
+           "part_reason", "partial_evidence"]
 
 log = logging.getLogger(__name__)
 
@@ -105,6 +105,37 @@ def _rim(shape: PreparedShape) -> tuple[float, float]:
     return (float(lengths[0]), float(lengths[0] / lengths.sum())) if lengths.size else (0.0, 0.0)
 
 
+def part_reason(area_ratio: float, rim: float, rim_share: float, *, max_area_ratio: float = AUTO_AREA_RATIO,
+                cut_ratio: float = AUTO_CUT_RATIO, min_rim_share: float = AUTO_RIM_SHARE,
+                min_boundary: float = AUTO_BOUNDARY) -> str:
+    """Why a shape is a part of the other, from its measures ("" when it is not); the rule of
+    :func:`partial_evidence`, which checks the thresholds.
+
+    Parameters
+    ----------
+    area_ratio : float
+        Its area over the other's, in one unit.
+    rim : float
+        Its longest boundary loop, unit-area units.
+    rim_share : float
+        That loop's share of its whole boundary length.
+    max_area_ratio, cut_ratio, min_rim_share, min_boundary : float
+        As for :func:`partial_evidence`.
+
+    Returns
+    -------
+    str
+    """
+    if rim < min_boundary:
+        return ""
+    if area_ratio <= max_area_ratio:
+        return f"keeps {area_ratio:.2f} of the target's area and has a boundary loop of {rim:.2f} x sqrt(area)"
+    if area_ratio <= cut_ratio and rim_share >= min_rim_share:
+        return (f"keeps {area_ratio:.2f} of the target's area and one boundary loop of {rim:.2f} x sqrt(area) holds "
+                f"{rim_share:.0%} of its boundary (a cut)")
+    return ""
+
+
 def partial_evidence(source: PreparedShape, target: PreparedShape, *, max_area_ratio: float = AUTO_AREA_RATIO,
                      cut_ratio: float = AUTO_CUT_RATIO, min_rim_share: float = AUTO_RIM_SHARE,
                      min_boundary: float = AUTO_BOUNDARY) -> PartialEvidence:
@@ -143,23 +174,14 @@ def partial_evidence(source: PreparedShape, target: PreparedShape, *, max_area_r
     genus = (surface_genus(source.mesh), surface_genus(target.mesh))
     (rim_s, share_s), (rim_t, share_t) = _rim(source), _rim(target)
 
-    def part(f: float, rim: float, share: float) -> str:
-        """Why a shape keeping ``f`` of the other's area, with this rim, is a part ("" if it is not)."""
-        if rim < min_boundary:
-            return ""
-        if f <= max_area_ratio:
-            return f"keeps {f:.2f} of the target's area and has a boundary loop of {rim:.2f} x sqrt(area)"
-        if f <= cut_ratio and share >= min_rim_share:
-            return (f"keeps {f:.2f} of the target's area and one boundary loop of {rim:.2f} x sqrt(area) holds "
-                    f"{share:.0%} of its boundary (a cut)")
-        return ""
-
+    limits = {"max_area_ratio": max_area_ratio, "cut_ratio": cut_ratio, "min_rim_share": min_rim_share,
+              "min_boundary": min_boundary}
     reason = ""
     if genus[0] != genus[1]:
         reason = f"the shapes differ in genus ({genus[0]} and {genus[1]}: glued contacts)"
-    elif why := part(ratio, rim_s, share_s):
+    elif why := part_reason(ratio, rim_s, share_s, **limits):
         reason = f"the source {why}: a part"
-    target_part = not reason and bool(part(1.0 / ratio, rim_t, share_t))  # the same test, roles swapped
+    target_part = not reason and bool(part_reason(1.0 / ratio, rim_t, share_t, **limits))  # roles swapped
     log.info("partial evidence: area ratio %.3f, longest boundary %.3f / %.3f (share %.2f / %.2f), genus %d / %d "
              "-> %s", ratio, rim_s, rim_t, share_s, share_t, genus[0], genus[1], reason or "whole shapes")
     return PartialEvidence(partial=bool(reason), reason=reason, area_ratio=float(ratio), longest_boundary=rim_s,

@@ -92,6 +92,14 @@ def _edges(faces: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], NDArray
     return edges, inv.reshape(3, -1).T
 
 
+def _label_loops(border_edges: NDArray[np.int64], n: int) -> NDArray[np.int64]:
+    """(b,) int64: the loop (0, 1, ...) each of the ``(b, 2)`` boundary edges lies on (``n`` vertices)."""
+    g = sp.coo_matrix((np.ones(len(border_edges)), (border_edges[:, 0], border_edges[:, 1])), shape=(n, n))
+    _, label = csgraph.connected_components(g, directed=False)
+    _, loop = np.unique(label[border_edges[:, 0]], return_inverse=True)
+    return loop.astype(np.int64)
+
+
 def _boundary_loops(edges: NDArray[np.int64], face_edges: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], int]:
     """Per edge, the boundary loop it lies on (-1 for interior edges), and the number of loops."""
     counts = np.bincount(face_edges.ravel(), minlength=len(edges))
@@ -99,12 +107,8 @@ def _boundary_loops(edges: NDArray[np.int64], face_edges: NDArray[np.int64], n: 
     loop_of = np.full(len(edges), -1, dtype=np.int64)
     if border.size == 0:
         return loop_of, 0
-    be = edges[border]
-    g = sp.coo_matrix((np.ones(len(be)), (be[:, 0], be[:, 1])), shape=(n, n))
-    _, label = csgraph.connected_components(g, directed=False)
-    _, loop = np.unique(label[be[:, 0]], return_inverse=True)
-    loop_of[border] = loop
-    return loop_of, int(loop.max()) + 1
+    loop_of[border] = _label_loops(edges[border], n)
+    return loop_of, int(loop_of.max()) + 1
 
 
 def _mesh_boundary(mesh: Mesh) -> tuple[NDArray[np.int64], NDArray[np.int64], int]:
@@ -113,12 +117,8 @@ def _mesh_boundary(mesh: Mesh) -> tuple[NDArray[np.int64], NDArray[np.int64], in
     border = np.flatnonzero(mesh.edge_face_counts == 1)
     if border.size == 0:
         return border, border, 0
-    be = mesh.edges[border]
-    n = mesh.n_vertices
-    g = sp.coo_matrix((np.ones(len(be)), (be[:, 0], be[:, 1])), shape=(n, n))
-    _, label = csgraph.connected_components(g, directed=False)
-    _, loop = np.unique(label[be[:, 0]], return_inverse=True)
-    return border, loop.astype(np.int64), int(loop.max()) + 1
+    loop = _label_loops(mesh.edges[border], mesh.n_vertices)
+    return border, loop, int(loop.max()) + 1
 
 
 def boundary_lengths(mesh: Mesh) -> NDArray[np.float64]:
