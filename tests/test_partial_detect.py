@@ -3,6 +3,8 @@ contacts, and the whole shapes (with holes, in other units) it must leave alone.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from conftest import icosphere
@@ -114,8 +116,47 @@ def test_auto_mode_runs_on_the_part_only(shapes: dict[str, Mesh], prepared: dict
         assert not a.partial and not any("partial mode" in w for w in a.warnings)
         np.testing.assert_array_equal(a.correspondences.target, b.correspondences.target)
         np.testing.assert_array_equal(a.dense, b.dense)
-    rev = auto.match(prepared["whole"], prepared["cut"])
-    assert not rev.partial and any("looks like a part of the source" in w for w in rev.warnings)
+    asis = Pipeline({**CFG, "partial": {"swap": False}}).match(prepared["whole"], prepared["cut"])
+    assert not asis.partial and not asis.swapped and asis.dense_outside is None
+    assert any("looks like a part of the source" in w and "swap the two shapes" in w for w in asis.warnings)
+
+
+def test_a_part_given_as_the_target_is_matched_the_other_way(shapes: dict[str, Mesh], tmp_path) -> None:
+    from hiercorr.evaluation import evaluate, evaluate_dense
+
+    whole, cut = shapes["whole"], perturb(shapes["whole"], "partial", 3, seed=1)
+    cfg = {"keypoints": {"n_points": 60}}  # the default solver: a good forward answer to turn back
+    auto = Pipeline(cfg)
+    a, b = auto.prepare(cut.mesh), auto.prepare(whole)
+    fwd = auto.match(a, b)
+    rev = auto.match(b, a)
+    assert rev.swapped and rev.partial and not fwd.swapped
+    assert rev.warnings[0].startswith("the target keeps") and "matched the other way" in rev.warnings[0]
+    # the pairs are the part-to-whole ones, flipped
+    np.testing.assert_array_equal(rev.correspondences.source, fwd.correspondences.target)
+    np.testing.assert_array_equal(rev.correspondences.target, fwd.correspondences.source)
+    np.testing.assert_array_equal(rev.keypoint_pairs, fwd.keypoint_pairs[:, ::-1])
+    assert rev.dense.shape == (whole.n_vertices,) and rev.dense.max() < cut.mesh.n_vertices
+    # the vertices outside the part: about the area removed (25%), and nearly all really outside
+    inside = np.zeros(whole.n_vertices, dtype=bool)
+    inside[cut.ground_truth[cut.ground_truth >= 0]] = True
+    assert 0.15 < rev.dense_outside.mean() < 0.35
+    assert np.mean(~inside[rev.dense_outside]) > 0.9 and np.mean(rev.dense_outside[inside]) < 0.05
+    # scored against the reversed ground truth (whole vertex -> part vertex, -1 outside the part)
+    truth = np.full(whole.n_vertices, -1)
+    truth[cut.ground_truth[cut.ground_truth >= 0]] = np.flatnonzero(cut.ground_truth >= 0)
+    err = evaluate_dense(cut.mesh, rev.dense, truth, sample=0).mean_error_normalized
+    fwd_err = evaluate_dense(whole, fwd.dense, cut.ground_truth, sample=0).mean_error_normalized
+    off = Pipeline({**cfg, "partial": {"swap": False}}).match(b, a)
+    err_off = evaluate_dense(cut.mesh, off.dense, truth, sample=0).mean_error_normalized
+    assert err < 2 * fwd_err + 0.005 and err < err_off
+    sparse = evaluate(cut.mesh, rev.correspondences.source, rev.correspondences.target, truth)
+    assert sparse.n_evaluated > 0.8 * len(rev)
+    doc = json.loads(rev.save(tmp_path / "rev.json").read_text())
+    assert doc["swapped"] is True and doc["dense_outside"] == np.flatnonzero(rev.dense_outside).tolist()
+    assert "swapped" not in json.loads(fwd.save(tmp_path / "fwd.json").read_text())
+    sparse_only = Pipeline({**cfg, "refine": {"use": "none"}}).match(b, a)
+    assert sparse_only.swapped and sparse_only.dense is None and sparse_only.dense_outside is None
 
 
 def test_the_decision_is_logged(prepared: dict[str, object], caplog: pytest.LogCaptureFixture) -> None:
@@ -145,3 +186,16 @@ def test_bench_report_counts_the_pairs_in_partial_mode(tmp_path) -> None:
     write_reports(rows, tmp_path)
     assert "partial mode" in (tmp_path / "summary.md").read_text()
     assert "partial" in (tmp_path / "results.csv").read_text().splitlines()[0].split(",")
+
+
+def test_cli_says_when_the_target_was_a_part(shapes: dict[str, Mesh], tmp_path, capsys) -> None:
+    from hiercorr.cli import commands as cli
+    from hiercorr.meshfiles import write_mesh
+
+    whole, cut = write_mesh(shapes["whole"], tmp_path / "whole.off"), write_mesh(shapes["cut"], tmp_path / "cut.off")
+    cfg = tmp_path / "fast.toml"
+    cfg.write_text('[keypoints]\nn_points = 40\n[solver]\nuse = "lap"\n')
+    assert cli.main(["match", str(whole), str(cut), "--config", str(cfg), "-o", str(tmp_path / "r.json")]) == 0
+    out = capsys.readouterr().out
+    assert "the target is a part of the source: matched the other way" in out
+    assert json.loads((tmp_path / "r.json").read_text())["swapped"] is True

@@ -170,12 +170,16 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_float(owner, "min_trust", out["min_trust"], low=0.0, high=1.0)
         check_bool(owner, "rescale_descriptors", out["rescale_descriptors"])
         check_bool(owner, "weld_cut", out["weld_cut"])
+        check_bool(owner, "swap", out["swap"])
         from .partial_scale import AREA_RATIO_SOURCES
 
         if out["area_ratio"] not in AREA_RATIO_SOURCES:
             raise ConfigError(f"{owner}: area_ratio must be one of {AREA_RATIO_SOURCES}, got {out['area_ratio']!r}")
-        if not isinstance(out["refiner"], str):
-            raise ConfigError(f"{owner}: refiner must be a refiner plugin name or \"\", got {out['refiner']!r}")
+        for key in ("refiner", "glued_refiner"):
+            if not isinstance(out[key], str):
+                raise ConfigError(f"{owner}: {key} must be a refiner plugin name or \"\", got {out[key]!r}")
+        check_float(owner, "glued_whole_ratio", out["glued_whole_ratio"], low=0.0, high=1.0, closed="right")
+        check_float(owner, "glued_snap_radius", out["glued_snap_radius"], low=0.0)
     elif section == "plugins":
         disable = out["disable"]
         if not isinstance(disable, (list, tuple)) or not all(isinstance(d, str) for d in disable):

@@ -33,6 +33,7 @@ from .errors import HiercorrError
 from .mesh import Mesh
 from .partial_detect import AUTO_AREA_RATIO, AUTO_BOUNDARY, AUTO_CUT_RATIO, AUTO_RIM_SHARE
 from .qap import replicator_dynamics
+from .weld_basis import GLUED_WHOLE_RATIO
 
 __all__ = [
     "UNMATCHED_REASONS",
@@ -373,6 +374,8 @@ PARTIAL_DEFAULTS: dict[str, object] = {
     "auto_rim_share": AUTO_RIM_SHARE, "auto_boundary": AUTO_BOUNDARY, "sharpness": 3.0, "tolerance": 0.03, "grow": True,
     "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "border_radius": 0.05, "min_trust": 0.5,
     "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic", "weld_cut": True,
+    "glued_refiner": "fmap", "glued_whole_ratio": GLUED_WHOLE_RATIO, "glued_snap_radius": 0.0,
+    "swap": True,
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
 ``enabled``, ``true`` (``hiercorr match --partial``), ``false`` (the paper's behaviour) or
@@ -399,7 +402,14 @@ refiner plugin that replaces the default ``fmap`` in partial mode when the sourc
 be a part (an area ratio below 1; ``""`` keeps ``[refine]``); ``weld_cut``, cut the handles that
 one shape has and the other lacks (glued contacts, :mod:`hiercorr.welds`) before its keypoint
 distances and tree are used (false: the fifth session's mode; docs/paper-reading.md, "Issue 15,
-sixth session");
+sixth session"); ``glued_refiner``, the refiner plugin run on a glued pair that is still a whole
+shape (it keeps at least ``glued_whole_ratio`` of the target's area) on the meshes with those
+handles cut, each with its own eigenpairs (:mod:`hiercorr.weld_basis`; ``""``: the eleventh
+session's choice, ``refiner`` when the area ratio is below 1, else ``[refine]`` on the glued mesh);
+``glued_snap_radius``, that refiner's ``snap_radius`` (seed snapping by WKS, which a cut band's
+new rim changes near the weld; 0: none); ``swap``, with ``enabled = "auto"``, a target that
+looks like a part of the source is matched the other way and the answer turned back
+(:mod:`hiercorr.swap`; false: matched as given, with a warning);
 docs/paper-reading.md, "Issue 15, partial shapes (fourth session)", has the measurements."""
 
 

@@ -4,7 +4,8 @@ The partial mode (:mod:`hiercorr.partial`, :mod:`hiercorr.partial_scale`, :mod:`
 turns a failed match of a cut, a single view or a glued body into a good one, and costs a
 whole shape with many small holes (it distrusts the keypoints near borders and drops matches).
 It assumes the part and the whole in one unit; a part in another unit needs ``enabled = true``
-with ``area_ratio = "none"``, and a part given as the target a swap (a warning says so). Two
+with ``area_ratio = "none"``; a part given as the target is matched the other way and the
+answer turned back (``[partial] swap``, :mod:`hiercorr.swap`; a warning says so). Two
 *whole* shapes of different sizes in one unit (a child and an adult), the smaller one with a
 hole of a rim's length, read as a part: ``enabled = false`` for such pairs. With
 ``[partial] enabled = "auto"`` (the default) the pipeline asks :func:`partial_evidence` per pair

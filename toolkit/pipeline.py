@@ -106,6 +106,7 @@ class Pipeline:
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
         self._plugins = {stage: self._make(stage) for stage in PLUGIN_STAGES}
         self._partial_refiner = self._make_partial_refiner()
+        self._glued_refiner = self._make_glued_refiner()
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any] | str | os.PathLike[str], **kwargs: Any) -> "Pipeline":
@@ -126,6 +127,20 @@ class Pipeline:
             refiner = dataclasses.replace(refiner, weld_cut=False)
         return refiner
 
+    def _make_glued_refiner(self) -> Any:
+        """The refiner of a glued whole pair on its weld-cut meshes (``[partial] glued_refiner``,
+        :mod:`hiercorr.weld_basis`), or None: the configured ``[refine]`` plugin when it is the
+        one named, as the partial refiner only in place of the default ``fmap``."""
+        part = self.config["partial"]
+        name = part["glued_refiner"]
+        if part["enabled"] is False or not part["weld_cut"] or not name or self.config["refine"]["use"] != "fmap":
+            return None
+        refiner = self._plugins["refine"] if name == self.config["refine"]["use"] else \
+            self.registry.create(PLUGIN_STAGES["refine"], name, {})
+        if hasattr(refiner, "snap_radius"):  # a cut band's new rim changes the WKS near the weld
+            refiner = dataclasses.replace(refiner, snap_radius=part["glued_snap_radius"])
+        return refiner
+
     def plugin(self, stage: str) -> Any:
         """The plugin instance that runs ``stage`` (e.g. ``"keypoints"``)."""
         return self._plugins[stage]
@@ -137,9 +152,10 @@ class Pipeline:
         for stage, kind in PLUGIN_STAGES.items():
             info = self.registry.get(kind, self.config[stage]["use"])
             out[f"{stage}:{info.name}"] = f"{info.distribution} {info.version}"
-        if self._partial_refiner is not None:  # issue 15: partial mode's refiner
-            info = self.registry.get(PLUGIN_STAGES["refine"], self._partial_refiner.name)
-            out[f"refine:{info.name}"] = f"{info.distribution} {info.version}"
+        for extra in (self._partial_refiner, self._glued_refiner):  # issue 15: partial mode's refiners
+            if extra is not None:
+                info = self.registry.get(PLUGIN_STAGES["refine"], extra.name)
+                out[f"refine:{info.name}"] = f"{info.distribution} {info.version}"
         return out
 
     # -- preparation ---------------------------------------------------------------------------
@@ -350,7 +366,9 @@ class Pipeline:
     # -- matching ------------------------------------------------------------------------------
     def match(self, source: MeshLike, target: MeshLike) -> MatchResult:
         """Find correspondences from ``source`` (the transformed shape) to ``target`` (the null
-        shape).
+        shape). With ``[partial] enabled = "auto"`` the partial mode runs where the pair needs
+        it, and a target that looks like a part of the source is matched the other way and the
+        answer turned back (``[partial] swap``; :attr:`MatchResult.swapped`).
 
         Parameters
         ----------
@@ -368,14 +386,27 @@ class Pipeline:
             a = self.prepare(source)
         with _timed(timings, "prepare_target"):
             b = self.prepare(target)
+        with _timed(timings, "partial_check"):
+            partial, notes, swap = self._partial_on(a, b)
+        if swap:  # the part given as the target: matched as the source, the answer turned back
+            from .swap import turn_back
+
+            for w in notes:
+                log.warning("%s", w)
+            return turn_back(self._match_prepared(b, a, True, [], timings), a.original, notes[0])
+        return self._match_prepared(a, b, partial, notes, timings)
+
+    def _match_prepared(self, a: PreparedShape, b: PreparedShape, partial: bool, notes: list[str],
+                        timings: dict[str, float]) -> MatchResult:
+        """:meth:`match` of two prepared shapes once the partial mode is decided (``notes``:
+        the warnings that say why; ``timings`` filled in)."""
         ratio = 1.0
         weld_warnings: list[str] = []
-        with _timed(timings, "partial_check"):
-            partial, notes = self._partial_on(a, b)
+        cuts: dict[str, Any] = {}
         if partial:  # issue 15: a part in the whole's units (hiercorr.partial_scale)
             if self.config["partial"]["weld_cut"]:  # issue 15: handles the other shape lacks cut (hiercorr.welds)
                 with _timed(timings, "weld_cut"):
-                    a, b, weld_warnings = self._cut_welds(a, b)
+                    a, b, weld_warnings, cuts = self._cut_welds(a, b)
             a, ratio = self._in_target_units(a, b)
         with _timed(timings, "matching"):
             found = self._plugins["matching"].match(a, b, self._plugins["solver"])
@@ -392,11 +423,12 @@ class Pipeline:
         for w in warnings:  # the matcher logged its own as they happened
             log.warning("%s", w)
         warnings += list(found.warnings)
-        slots = {id(s.basis): s.basis for s in (a, b)}.values()  # one slot when a shape meets itself
+        ra, rb, refiner = self._refined_shapes(a, b, cuts, ratio, timings, warnings)
+        slots = {id(s.basis): s.basis for s in (ra, rb)}.values()  # one slot when a shape meets itself
         before = sum(slot.seconds for slot in slots)
         with _timed(timings, "refine"):  # seeded by the pairs kept (after the partial filter)
-            dense = self._refine(a, b, found if pairs is found.pairs else dataclasses.replace(found, pairs=pairs),
-                                 part=ratio < 1.0)
+            dense = self._refine(ra, rb, found if pairs is found.pairs else dataclasses.replace(found, pairs=pairs),
+                                 refiner)
         # the refiners' basis, computed (or read) when the refiner first asked: its own stage
         timings["refine_basis"] = sum(slot.seconds for slot in slots) - before
         timings["refine"] -= timings["refine_basis"]
@@ -413,24 +445,30 @@ class Pipeline:
             partial=partial,
         )
 
-    def _partial_on(self, a: PreparedShape, b: PreparedShape) -> tuple[bool, list[str]]:
+    def _partial_on(self, a: PreparedShape, b: PreparedShape) -> tuple[bool, list[str], bool]:
         """Whether the partial mode runs on this pair (``[partial] enabled``; for ``"auto"``,
-        :func:`hiercorr.partial_detect.partial_evidence`), and the warnings that say why."""
+        :func:`hiercorr.partial_detect.partial_evidence`), the warnings that say why, and
+        whether the target is a part to be matched the other way (``[partial] swap``)."""
         part = self.config["partial"]
         if part["enabled"] != "auto":
-            return bool(part["enabled"]), []
+            return bool(part["enabled"]), [], False
         from .partial_detect import partial_evidence
 
         ev = partial_evidence(a, b, max_area_ratio=part["auto_area_ratio"], cut_ratio=part["auto_cut_ratio"],
                               min_rim_share=part["auto_rim_share"], min_boundary=part["auto_boundary"])
         if ev.partial:
             return True, [f"partial mode on ([partial] enabled = \"auto\"): {ev.reason}; matches without a "
-                          "consistent target are left unmatched (enabled = false turns this off)"]
+                          "consistent target are left unmatched (enabled = false turns this off)"], False
         if ev.target_is_part:
-            return False, [f"the target keeps {1 / ev.area_ratio:.2f} of the source's area and has a long rim: it "
-                           "looks like a part of the source; the partial mode expects the part as the source "
-                           "(swap the two shapes)"]
-        return False, []
+            looks = (f"the target keeps {1 / ev.area_ratio:.2f} of the source's area and has a long rim: it looks "
+                     "like a part of the source; ")
+            if part["swap"]:
+                return False, [looks + "matched the other way in partial mode (the part as the source) and the "
+                               "answer turned back; dense_outside flags the source vertices the part lacks "
+                               "([partial] swap = false turns this off)"], True
+            return False, [looks + "the partial mode expects the part as the source (swap the two shapes, or "
+                           "[partial] swap = true)"], False
+        return False, [], False
 
     def _partial(self, a: PreparedShape, b: PreparedShape,
                  pairs: Correspondences) -> tuple[Correspondences, np.ndarray, tuple[str, ...]]:
@@ -454,27 +492,52 @@ class Pipeline:
         out = Correspondences(pm.pairs[:, 0], pm.pairs[:, 1], level, cost)
         return out, pm.unmatched, pm.reasons
 
-    def _cut_welds(self, a: PreparedShape, b: PreparedShape) -> tuple[PreparedShape, PreparedShape, list[str]]:
+    def _cut_welds(self, a: PreparedShape, b: PreparedShape
+                   ) -> tuple[PreparedShape, PreparedShape, list[str], dict[str, Any]]:
         """Issue 15: each shape's keypoint distances and tree with the handles the other lacks cut
-        (:func:`hiercorr.welds.cut_prepared`; at most one of the two has more), and a warning."""
+        (:func:`hiercorr.welds.cut_prepared`; at most one of the two has more), a warning, and
+        the cuts made (``"source"`` / ``"target"`` -> :class:`hiercorr.welds.WeldCut`)."""
         from .welds import cut_prepared, surface_genus
 
         solver = self._plugins["geodesics"]
         if surface_genus(a.mesh) == surface_genus(b.mesh):
-            return a, b, []
+            return a, b, [], {}
         if getattr(solver, "uses_spectrum", False):
             return a, b, [f"weld cut skipped: the geodesic solver {self.config['geodesics']['use']!r} needs the "
-                          "spectrum, which the cut mesh does not have"]
+                          "spectrum, which the cut mesh does not have"], {}
         tree = self.config["tree"]
-        out, notes = [], []
+        out, notes, cuts = [], [], {}
         for role, shape, other in (("source", a, b), ("target", b, a)):
             cut_shape, cut = cut_prepared(shape, other, solver, self._plugins["clustering"],
                                           leaf_area=tree["leaf_area"], max_depth=tree["max_depth"])
             out.append(cut_shape)
             if cut is not None:
+                cuts[role] = cut
                 notes.append(f"{role}: {len(cut.loops)} handles the other shape lacks were cut before matching "
                              f"(genus {cut.genus_before} -> {cut.genus_after}; glued contacts)")
-        return out[0], out[1], notes
+        return out[0], out[1], notes, cuts
+
+    def _refined_shapes(self, a: PreparedShape, b: PreparedShape, cuts: Mapping[str, Any], ratio: float,
+                        timings: dict[str, float], warnings: list[str]) -> tuple[PreparedShape, PreparedShape, Any]:
+        """The two shapes the refiner maps between and the refiner: a glued whole pair (weld
+        cuts made and ``ratio >= [partial] glued_whole_ratio``) on its cut meshes with the glued
+        refiner (:func:`hiercorr.weld_basis.cut_shape`, a warning added); else ``a``, ``b`` with
+        the partial refiner for a part (``ratio < 1``) or ``[refine]``."""
+        if cuts and self._glued_refiner is not None and ratio >= self.config["partial"]["glued_whole_ratio"]:
+            from .weld_basis import cut_shape
+
+            with _timed(timings, "weld_basis"):
+                ra = cut_shape(a, cuts["source"]) if "source" in cuts else a
+                rb = cut_shape(b, cuts["target"]) if "target" in cuts else b
+            note = (f"glued pair refined as a whole shape ({ratio:.3f} of the target's area >= glued_whole_ratio "
+                    f"{self.config['partial']['glued_whole_ratio']:g}) on the weld-cut meshes, by "
+                    f"{self._glued_refiner.name!r}")
+            log.warning("%s", note)
+            warnings.append(note)
+            return ra, rb, self._glued_refiner
+        if ratio < 1.0 and self._partial_refiner is not None:
+            return a, b, self._partial_refiner
+        return a, b, self._plugins["refine"]
 
     def _in_target_units(self, a: PreparedShape, b: PreparedShape) -> tuple[PreparedShape, float]:
         """The source expressed in the target's units (:func:`hiercorr.partial_scale.in_target_units`),
@@ -487,13 +550,10 @@ class Pipeline:
                                region_variance=getattr(self._plugins["region_descriptor"], "variance", None),
                                point_variance=getattr(self._plugins["point_descriptor"], "variance", None)), ratio
 
-    def _refine(self, a: PreparedShape, b: PreparedShape, found: Any, *, part: bool = False) -> "np.ndarray | None":
-        """The refiner's working-mesh map, carried to the original meshes (or None); ``part``:
-        the source was found to be a part of the target (partial mode's refiner, if any)."""
+    def _refine(self, a: PreparedShape, b: PreparedShape, found: Any, refiner: Any) -> "np.ndarray | None":
+        """``refiner``'s working-mesh map, carried to the original meshes (or None)."""
         from .errors import RefinementError
 
-        use_partial = part and self._partial_refiner is not None
-        refiner = self._partial_refiner if use_partial else self._plugins["refine"]
         work = refiner.refine(a, b, found)
         if work is None:
             return None

@@ -81,6 +81,10 @@ def save_result(result: "MatchResult", path: str | os.PathLike[str], *, force: b
             doc["error"] = report_dict(report)
         if result.dense is not None:
             doc["dense"] = result.dense.tolist()
+        if result.swapped:  # the target was a part of the source: matched the other way
+            doc["swapped"] = True
+            if result.dense_outside is not None:
+                doc["dense_outside"] = np.flatnonzero(result.dense_outside).tolist()
         if dense_report is not None:
             doc["dense_error"] = {k: v for k, v in report_dict(dense_report).items() if k != "errors"}
         return atomic_write_text(path, json.dumps(doc, indent=1, default=float), force=force)

@@ -199,6 +199,12 @@ class MatchResult:
     partial : bool
         The partial mode ran on this pair (``[partial] enabled = true``, or ``"auto"`` and the
         pair showed a part or glued contacts: :mod:`hiercorr.partial_detect`).
+    swapped : bool
+        The target looked like a part of the source, so the part was matched to the whole and
+        the answer turned back (``[partial] swap``, :mod:`hiercorr.swap`).
+    dense_outside : (n_source_original,) bool or None
+        With ``swapped`` and a dense map: the source vertices outside the part's image (no
+        counterpart; ``dense`` sends them to the nearest part vertex). None otherwise.
     """
 
     correspondences: Correspondences
@@ -212,6 +218,8 @@ class MatchResult:
     dense: NDArray[np.int64] | None = None
     seed: Correspondences | None = None
     partial: bool = False
+    swapped: bool = False
+    dense_outside: NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
         kp = np.asarray(self.keypoint_pairs, dtype=np.int64).reshape(-1, 2)
@@ -228,6 +236,11 @@ class MatchResult:
             if d.ndim != 1 or (d.size and d.dtype.kind not in "iu") or (d.size and d.min() < 0):
                 raise InvalidInputError(f"dense must be a 1-d array of vertex indices >= 0, got {d.dtype} {d.shape}")
             set_frozen(self, "dense", readonly(d, np.int64))
+        if self.dense_outside is not None:
+            out = np.asarray(self.dense_outside, dtype=bool)
+            if self.dense is None or out.shape != (self.dense.size,):
+                raise InvalidInputError(f"dense_outside must be one flag per entry of dense, got {out.shape}")
+            set_frozen(self, "dense_outside", readonly(out))
         set_frozen(self, "timings", dict(self.timings))
         set_frozen(self, "warnings", tuple(self.warnings))
         set_frozen(self, "plugin_versions", dict(self.plugin_versions))

@@ -138,6 +138,9 @@ def cmd_match(args: argparse.Namespace) -> int:
 
         why = ", ".join(f"{n} {r}" for r, n in sorted(Counter(result.unmatched_reasons).items()))
         _say(f"{result.unmatched.size} source keypoints left unmatched ({why})")
+    if result.swapped and result.dense_outside is not None:
+        _say(f"the target is a part of the source: matched the other way; {int(result.dense_outside.sum())} of "
+             f"{result.dense.size} source vertices lie outside the part (JSON output: dense_outside)")
     if report is not None:
         _say(describe_report(report))
     if dense_report is not None:
