@@ -155,6 +155,9 @@ def test_a_part_given_as_the_target_is_matched_the_other_way(shapes: dict[str, M
     doc = json.loads(rev.save(tmp_path / "rev.json").read_text())
     assert doc["swapped"] is True and doc["dense_outside"] == np.flatnonzero(rev.dense_outside).tolist()
     assert "swapped" not in json.loads(fwd.save(tmp_path / "fwd.json").read_text())
+    forced = Pipeline({**cfg, "partial": {"enabled": True}})  # --partial: the same turn
+    assert forced.match(b, a).swapped and not forced.match(a, b).swapped
+    np.testing.assert_array_equal(forced.match(b, a).dense, rev.dense)
     sparse_only = Pipeline({**cfg, "refine": {"use": "none"}}).match(b, a)
     assert sparse_only.swapped and sparse_only.dense is None and sparse_only.dense_outside is None
 

@@ -62,6 +62,21 @@ def test_torus_loops_and_cut() -> None:
     assert cut_handles(t, 1).loops == ()  # already at the requested genus: nothing cut
 
 
+def test_a_cut_is_kept_by_mesh_content() -> None:
+    from hiercorr.welds import CUT_CACHE_SIZE
+
+    first = cut_handles(torus(), 0)
+    assert cut_handles(torus(), 0) is first  # another Mesh object, the same content: no second cut
+    assert cut_handles(torus(), 1) is not first  # other arguments: cut (here: nothing) on their own
+    other = cut_handles(torus(n_major=36), 0)
+    assert other is not first and other.mesh.n_vertices != first.mesh.n_vertices
+    for n in range(CUT_CACHE_SIZE + 1):  # older entries fall out, results stay the same
+        cut_handles(torus(n_major=30 + n), 0)
+    again = cut_handles(torus(), 0)
+    assert again is not first and np.array_equal(again.to_input, first.to_input)
+    assert not first.loops[0].flags.writeable and not first.to_input.flags.writeable
+
+
 def test_cut_undoes_generated_welds() -> None:
     """The SHREC'10-style topology transformation glues far parts with bridges; cutting the
     handles the null shape lacks restores its genus and the long surface distances."""

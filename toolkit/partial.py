@@ -407,9 +407,10 @@ shape (it keeps at least ``glued_whole_ratio`` of the target's area) on the mesh
 handles cut, each with its own eigenpairs (:mod:`hiercorr.weld_basis`; ``""``: the eleventh
 session's choice, ``refiner`` when the area ratio is below 1, else ``[refine]`` on the glued mesh);
 ``glued_snap_radius``, that refiner's ``snap_radius`` (seed snapping by WKS, which a cut band's
-new rim changes near the weld; 0: none); ``swap``, with ``enabled = "auto"``, a target that
-looks like a part of the source is matched the other way and the answer turned back
-(:mod:`hiercorr.swap`; false: matched as given, with a warning);
+new rim changes near the weld; 0: none); ``swap``, with ``enabled = "auto"`` or ``true``, a target
+that looks like a part of the source (:func:`hiercorr.partial_detect.partial_evidence`) is
+matched the other way and the answer turned back (:mod:`hiercorr.swap`; false: matched as
+given, with a warning under ``"auto"``);
 docs/paper-reading.md, "Issue 15, partial shapes (fourth session)", has the measurements."""
 
 

@@ -448,14 +448,17 @@ class Pipeline:
     def _partial_on(self, a: PreparedShape, b: PreparedShape) -> tuple[bool, list[str], bool]:
         """Whether the partial mode runs on this pair (``[partial] enabled``; for ``"auto"``,
         :func:`hiercorr.partial_detect.partial_evidence`), the warnings that say why, and
-        whether the target is a part to be matched the other way (``[partial] swap``)."""
+        whether the target is a part to be matched the other way (``[partial] swap``, with
+        ``enabled = "auto"`` or ``true``)."""
         part = self.config["partial"]
-        if part["enabled"] != "auto":
+        if part["enabled"] is False or (part["enabled"] is True and not part["swap"]):
             return bool(part["enabled"]), [], False
         from .partial_detect import partial_evidence
 
         ev = partial_evidence(a, b, max_area_ratio=part["auto_area_ratio"], cut_ratio=part["auto_cut_ratio"],
                               min_rim_share=part["auto_rim_share"], min_boundary=part["auto_boundary"])
+        if part["enabled"] is True and not ev.target_is_part:  # the mode asked for: on, whatever the evidence
+            return True, [], False
         if ev.partial:
             return True, [f"partial mode on ([partial] enabled = \"auto\"): {ev.reason}; matches without a "
                           "consistent target are left unmatched (enabled = false turns this off)"], False

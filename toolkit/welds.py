@@ -16,7 +16,7 @@ it is cut, shortest first, until the source's genus is down to the target's:
 3. :func:`cut_handles`: removes the faces touching the shortest loop (a band one ring wide),
    keeps the largest component and repeats while the genus is above the requested one.
 
-Pure functions on arrays; no eigensolve. Used by the partial mode (``[partial] weld_cut``).
+Pure functions on arrays (the cuts memoised by content, :data:`CUT_CACHE_SIZE`); no eigensolve. Used by the partial mode (``[partial] weld_cut``).
 What it cannot see: a contact glued next to an existing junction (thighs merged from the
 crotch down) shortens paths without adding a handle, so genus alone does not reveal it.
 """
@@ -24,6 +24,8 @@ crotch down) shortens paths without adding a handle, so genus alone does not rev
 from __future__ import annotations
 
 import logging
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -40,7 +42,7 @@ if TYPE_CHECKING:
     from .prepared import PreparedShape
     from .protocols import Clusterer, GeodesicSolver
 
-__all__ = ["N_BASES", "WeldCut", "boundary_lengths", "surface_genus", "handle_loops", "cut_handles", "cut_distances", "cut_prepared"]
+__all__ = ["N_BASES", "CUT_CACHE_SIZE", "WeldCut", "boundary_lengths", "surface_genus", "handle_loops", "cut_handles", "cut_distances", "cut_prepared"]
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +80,7 @@ class WeldCut:
     def __post_init__(self) -> None:
         set_frozen(self, "to_input", readonly(self.to_input, np.int64))
         set_frozen(self, "lengths", readonly(self.lengths, np.float64))
+        set_frozen(self, "loops", tuple(readonly(loop, np.int64) for loop in self.loops))
         set_frozen(self, "loops", tuple(readonly(loop, np.int64) for loop in self.loops))
 
 
@@ -269,8 +272,20 @@ def _largest_component(vertices: NDArray[np.float64], faces: NDArray[np.int64]) 
     return Mesh(vertices[keep], remap[fk]), keep
 
 
+CUT_CACHE_SIZE = 4
+"""Weld cuts :func:`cut_handles` keeps, by mesh content and arguments: the partial mode cuts a
+glued mesh for the matcher's distances and again in the ``partial_geodesic`` refiner (3.4 s for
+the eight handles of TOPKIDS kid14, 0.9 s for two), and a null shape meets its glued poses."""
+
+_CUTS: OrderedDict[tuple[str, int, int, int], "WeldCut"] = OrderedDict()
+_CUTS_LOCK = threading.Lock()
+
+
 def cut_handles(mesh: Mesh, genus: int, *, n_bases: int = N_BASES, max_cuts: int = 32) -> WeldCut:
     """Cut the shortest handle loops until the genus is at most ``genus``.
+
+    The same mesh content cut with the same arguments again returns the same (immutable) cut,
+    kept from before (the last :data:`CUT_CACHE_SIZE`).
 
     Parameters
     ----------
@@ -287,6 +302,22 @@ def cut_handles(mesh: Mesh, genus: int, *, n_bases: int = N_BASES, max_cuts: int
     -------
     WeldCut
     """
+    key = (mesh.content_hash, int(genus), int(n_bases), int(max_cuts))
+    with _CUTS_LOCK:
+        kept = _CUTS.get(key)
+        if kept is not None:
+            _CUTS.move_to_end(key)
+            return kept
+    cut = _cut_handles(mesh, genus, n_bases=n_bases, max_cuts=max_cuts)
+    with _CUTS_LOCK:
+        _CUTS[key] = cut
+        while len(_CUTS) > CUT_CACHE_SIZE:
+            _CUTS.popitem(last=False)
+    return cut
+
+
+def _cut_handles(mesh: Mesh, genus: int, *, n_bases: int, max_cuts: int) -> WeldCut:
+    """:func:`cut_handles` without the cache."""
     g0 = surface_genus(mesh)
     current, to_input = mesh, np.arange(mesh.n_vertices, dtype=np.int64)
     loops: list[NDArray[np.int64]] = []
