@@ -185,7 +185,7 @@ def test_bench_report_counts_the_pairs_in_partial_mode(tmp_path) -> None:
             for s, on in (("a", True), ("b", False), ("c", True))]
     header, body = table_by_manifest(rows)
     assert body[0][header.index("partial mode")] == 2 and body[0][header.index("ok")] == 3
-    assert "partial" in COLUMNS
+    assert "partial" in COLUMNS and "swapped" in COLUMNS
     write_reports(rows, tmp_path)
     assert "partial mode" in (tmp_path / "summary.md").read_text()
     assert "partial" in (tmp_path / "results.csv").read_text().splitlines()[0].split(",")

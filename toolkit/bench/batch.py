@@ -115,7 +115,7 @@ def match_task(args: tuple[PairTask, dict[str, Any], str, bool]) -> dict[str, An
         row.update(status="ok", M=len(result), prepare_source=dict(a.timings), prepare_target=dict(b.timings),
                    matching=result.timings.get("matching"), solver=result.timings.get("solver"),
                    refine=result.timings.get("refine"), refine_basis=result.timings.get("refine_basis"),
-                   warnings=list(result.warnings), partial=result.partial)
+                   warnings=list(result.warnings), partial=result.partial, swapped=result.swapped)
         if keep:
             row["correspondences"] = [c.source.tolist(), c.target.tolist()]
         if task.truth is not None:

@@ -18,7 +18,7 @@ __all__ = ["write_reports", "strength_columns", "table_by_method", "table_by_tra
 COLUMNS = ["method", "manifest", "source", "target", "transformation", "strength", "status", "M",
            "n_evaluated", "coverage", "error", "error_normalised", "symmetric", "seed_error_normalised",
            "dense_error", "dense_error_normalised", "dense_n_evaluated", "prepare_source_s",
-           "prepare_target_s", "matching_s", "solver_s", "refine_s", "refine_basis_s", "partial", "message"]
+           "prepare_target_s", "matching_s", "solver_s", "refine_s", "refine_basis_s", "partial", "swapped", "message"]
 
 THRESHOLDS = np.linspace(0.0, 0.25, 51)
 """Normalised geodesic error thresholds of the cumulative curves (fractions of sqrt(area))."""
