@@ -162,6 +162,24 @@ def test_a_part_given_as_the_target_is_matched_the_other_way(shapes: dict[str, M
     assert sparse_only.swapped and sparse_only.dense is None and sparse_only.dense_outside is None
 
 
+def test_a_part_is_matched_by_the_part_matcher(prepared: dict[str, object]) -> None:
+    flat = Pipeline(CFG)
+    assert "matching:flat" in flat.plugin_versions and flat.config["partial"]["part_matcher"] == "flat"
+    res = flat.match(prepared["cut"], prepared["whole"])
+    assert any("the part matched by 'flat'" in w for w in res.warnings)
+    direct = Pipeline({**CFG, "matching": {"use": "flat"}, "partial": {"part_matcher": ""}})
+    np.testing.assert_array_equal(res.keypoint_pairs, direct.match(prepared["cut"], prepared["whole"]).keypoint_pairs)
+    tree = Pipeline({**CFG, "partial": {"part_matcher": ""}})  # the eleventh session's: [matching] for parts too
+    assert "matching:flat" not in tree.plugin_versions
+    assert not any("matched by" in w for w in tree.match(prepared["cut"], prepared["whole"]).warnings)
+    whole = flat.match(prepared["whole"], prepared["whole"])  # a whole pair: [matching] as configured
+    np.testing.assert_array_equal(whole.keypoint_pairs, tree.match(prepared["whole"], prepared["whole"]).keypoint_pairs)
+    with pytest.raises(ConfigError, match="part_matcher"):
+        Pipeline({"partial": {"part_matcher": 1}})
+    with pytest.raises(ConfigError):
+        Pipeline({"partial": {"part_matcher": "no_such_matcher"}})
+
+
 def test_the_decision_is_logged(prepared: dict[str, object], caplog: pytest.LogCaptureFixture) -> None:
     with caplog.at_level("WARNING", logger="hiercorr"):
         Pipeline(CFG).match(prepared["cut"], prepared["whole"])

@@ -175,9 +175,9 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
 
         if out["area_ratio"] not in AREA_RATIO_SOURCES:
             raise ConfigError(f"{owner}: area_ratio must be one of {AREA_RATIO_SOURCES}, got {out['area_ratio']!r}")
-        for key in ("refiner", "glued_refiner"):
+        for key, kind in (("refiner", "refiner"), ("glued_refiner", "refiner"), ("part_matcher", "matcher")):
             if not isinstance(out[key], str):
-                raise ConfigError(f"{owner}: {key} must be a refiner plugin name or \"\", got {out[key]!r}")
+                raise ConfigError(f"{owner}: {key} must be a {kind} plugin name or \"\", got {out[key]!r}")
         check_float(owner, "glued_whole_ratio", out["glued_whole_ratio"], low=0.0, high=1.0, closed="right")
         check_float(owner, "glued_snap_radius", out["glued_snap_radius"], low=0.0)
     elif section == "plugins":

@@ -375,7 +375,7 @@ PARTIAL_DEFAULTS: dict[str, object] = {
     "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "border_radius": 0.05, "min_trust": 0.5,
     "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic", "weld_cut": True,
     "glued_refiner": "fmap", "glued_whole_ratio": GLUED_WHOLE_RATIO, "glued_snap_radius": 0.0,
-    "swap": True,
+    "swap": True, "part_matcher": "flat",
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
 ``enabled``, ``true`` (``hiercorr match --partial``), ``false`` (the paper's behaviour) or
@@ -410,7 +410,10 @@ session's choice, ``refiner`` when the area ratio is below 1, else ``[refine]`` 
 new rim changes near the weld; 0: none); ``swap``, with ``enabled = "auto"`` or ``true``, a target
 that looks like a part of the source (:func:`hiercorr.partial_detect.partial_evidence`) is
 matched the other way and the answer turned back (:mod:`hiercorr.swap`; false: matched as
-given, with a warning under ``"auto"``);
+given, with a warning under ``"auto"``); ``part_matcher``, the matcher plugin of a source
+that is a part of the target in partial mode (``"flat"``: one IQP over all keypoints, since
+the part's decomposition tree does not follow the whole's; ``""``: ``[matching]``, the eleventh
+session's; docs/calibration.md, "Twelfth session");
 docs/paper-reading.md, "Issue 15, partial shapes (fourth session)", has the measurements."""
 
 

@@ -89,6 +89,9 @@ class PartialEvidence:
     target_is_part : bool
         The target shows the signs of a part of the source (the partial mode expects the
         part as the source).
+    source_is_part : bool
+        The source shows the signs of a part of the target (:func:`part_reason`), whatever
+        the genera (``partial`` also holds for glued whole shapes).
     """
 
     partial: bool
@@ -98,6 +101,7 @@ class PartialEvidence:
     rim_share: float
     genus: tuple[int, int]
     target_is_part: bool = False
+    source_is_part: bool = False
 
 
 def _rim(shape: PreparedShape) -> tuple[float, float]:
@@ -178,12 +182,13 @@ def partial_evidence(source: PreparedShape, target: PreparedShape, *, max_area_r
     limits = {"max_area_ratio": max_area_ratio, "cut_ratio": cut_ratio, "min_rim_share": min_rim_share,
               "min_boundary": min_boundary}
     reason = ""
+    why = part_reason(ratio, rim_s, share_s, **limits)
     if genus[0] != genus[1]:
         reason = f"the shapes differ in genus ({genus[0]} and {genus[1]}: glued contacts)"
-    elif why := part_reason(ratio, rim_s, share_s, **limits):
+    elif why:
         reason = f"the source {why}: a part"
     target_part = not reason and bool(part_reason(1.0 / ratio, rim_t, share_t, **limits))  # roles swapped
     log.info("partial evidence: area ratio %.3f, longest boundary %.3f / %.3f (share %.2f / %.2f), genus %d / %d "
              "-> %s", ratio, rim_s, rim_t, share_s, share_t, genus[0], genus[1], reason or "whole shapes")
     return PartialEvidence(partial=bool(reason), reason=reason, area_ratio=float(ratio), longest_boundary=rim_s,
-                           rim_share=share_s, genus=genus, target_is_part=target_part)
+                           rim_share=share_s, genus=genus, target_is_part=target_part, source_is_part=bool(why))

@@ -107,6 +107,7 @@ class Pipeline:
         self._plugins = {stage: self._make(stage) for stage in PLUGIN_STAGES}
         self._partial_refiner = self._make_partial_refiner()
         self._glued_refiner = self._make_glued_refiner()
+        self._part_matcher = self._make_part_matcher()
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any] | str | os.PathLike[str], **kwargs: Any) -> "Pipeline":
@@ -141,6 +142,15 @@ class Pipeline:
             refiner = dataclasses.replace(refiner, snap_radius=part["glued_snap_radius"])
         return refiner
 
+    def _make_part_matcher(self) -> Any:
+        """The matcher of a part in partial mode (``[partial] part_matcher``), or None (the
+        ``[matching]`` plugin): the configured one when it is the one named."""
+        part = self.config["partial"]
+        name = part["part_matcher"]
+        if part["enabled"] is False or not name or name == self.config["matching"]["use"]:
+            return None
+        return self.registry.create(PLUGIN_STAGES["matching"], name, {})
+
     def plugin(self, stage: str) -> Any:
         """The plugin instance that runs ``stage`` (e.g. ``"keypoints"``)."""
         return self._plugins[stage]
@@ -152,10 +162,11 @@ class Pipeline:
         for stage, kind in PLUGIN_STAGES.items():
             info = self.registry.get(kind, self.config[stage]["use"])
             out[f"{stage}:{info.name}"] = f"{info.distribution} {info.version}"
-        for extra in (self._partial_refiner, self._glued_refiner):  # issue 15: partial mode's refiners
+        for stage, extra in (("refine", self._partial_refiner), ("refine", self._glued_refiner),
+                             ("matching", self._part_matcher)):  # issue 15: partial mode's plugins
             if extra is not None:
-                info = self.registry.get(PLUGIN_STAGES["refine"], extra.name)
-                out[f"refine:{info.name}"] = f"{info.distribution} {info.version}"
+                info = self.registry.get(PLUGIN_STAGES[stage], extra.name)
+                out[f"{stage}:{info.name}"] = f"{info.distribution} {info.version}"
         return out
 
     # -- preparation ---------------------------------------------------------------------------
@@ -387,19 +398,20 @@ class Pipeline:
         with _timed(timings, "prepare_target"):
             b = self.prepare(target)
         with _timed(timings, "partial_check"):
-            partial, notes, swap = self._partial_on(a, b)
+            partial, notes, swap, part = self._partial_on(a, b)
         if swap:  # the part given as the target: matched as the source, the answer turned back
             from .swap import turn_back
 
             for w in notes:
                 log.warning("%s", w)
-            return turn_back(self._match_prepared(b, a, True, [], timings), a.original, notes[0])
-        return self._match_prepared(a, b, partial, notes, timings)
+            return turn_back(self._match_prepared(b, a, True, [], timings, part=True), a.original, notes[0])
+        return self._match_prepared(a, b, partial, notes, timings, part=part)
 
     def _match_prepared(self, a: PreparedShape, b: PreparedShape, partial: bool, notes: list[str],
-                        timings: dict[str, float]) -> MatchResult:
+                        timings: dict[str, float], *, part: bool = False) -> MatchResult:
         """:meth:`match` of two prepared shapes once the partial mode is decided (``notes``:
-        the warnings that say why; ``timings`` filled in)."""
+        the warnings that say why; ``timings`` filled in; ``part``: the source is a part of the
+        target, matched by ``[partial] part_matcher`` in partial mode)."""
         ratio = 1.0
         weld_warnings: list[str] = []
         cuts: dict[str, Any] = {}
@@ -408,8 +420,10 @@ class Pipeline:
                 with _timed(timings, "weld_cut"):
                     a, b, weld_warnings, cuts = self._cut_welds(a, b)
             a, ratio = self._in_target_units(a, b)
+        matcher = self._part_matcher if partial and part and self._part_matcher is not None else \
+            self._plugins["matching"]
         with _timed(timings, "matching"):
-            found = self._plugins["matching"].match(a, b, self._plugins["solver"])
+            found = matcher.match(a, b, self._plugins["solver"])
         pairs = found.pairs
         unmatched, reasons = np.setdiff1d(np.arange(len(a.keypoints)), pairs.source), None
         if partial:  # issue 15: consistent matches only (hiercorr.partial)
@@ -445,33 +459,36 @@ class Pipeline:
             partial=partial,
         )
 
-    def _partial_on(self, a: PreparedShape, b: PreparedShape) -> tuple[bool, list[str], bool]:
+    def _partial_on(self, a: PreparedShape, b: PreparedShape) -> tuple[bool, list[str], bool, bool]:
         """Whether the partial mode runs on this pair (``[partial] enabled``; for ``"auto"``,
-        :func:`hiercorr.partial_detect.partial_evidence`), the warnings that say why, and
-        whether the target is a part to be matched the other way (``[partial] swap``, with
-        ``enabled = "auto"`` or ``true``)."""
+        :func:`hiercorr.partial_detect.partial_evidence`), the warnings that say why, whether
+        the target is a part to be matched the other way (``[partial] swap``, with ``enabled =
+        "auto"`` or ``true``), and whether the source is a part of the target (the evidence's
+        :attr:`~hiercorr.partial_detect.PartialEvidence.source_is_part`)."""
         part = self.config["partial"]
-        if part["enabled"] is False or (part["enabled"] is True and not part["swap"]):
-            return bool(part["enabled"]), [], False
+        if part["enabled"] is False:
+            return False, [], False, False
         from .partial_detect import partial_evidence
 
         ev = partial_evidence(a, b, max_area_ratio=part["auto_area_ratio"], cut_ratio=part["auto_cut_ratio"],
                               min_rim_share=part["auto_rim_share"], min_boundary=part["auto_boundary"])
-        if part["enabled"] is True and not ev.target_is_part:  # the mode asked for: on, whatever the evidence
-            return True, [], False
+        swap = bool(part["swap"] and ev.target_is_part)
+        if part["enabled"] is True and not swap:  # the mode asked for: on, whatever the evidence
+            return True, [], False, ev.source_is_part
         if ev.partial:
-            return True, [f"partial mode on ([partial] enabled = \"auto\"): {ev.reason}; matches without a "
-                          "consistent target are left unmatched (enabled = false turns this off)"], False
+            matcher = f"; the part matched by {part['part_matcher']!r}" if ev.source_is_part and part["part_matcher"] else ""
+            return True, [f"partial mode on ([partial] enabled = \"auto\"): {ev.reason}{matcher}; matches without a "
+                          "consistent target are left unmatched (enabled = false turns this off)"], False, ev.source_is_part
         if ev.target_is_part:
             looks = (f"the target keeps {1 / ev.area_ratio:.2f} of the source's area and has a long rim: it looks "
                      "like a part of the source; ")
-            if part["swap"]:
+            if swap:
                 return False, [looks + "matched the other way in partial mode (the part as the source) and the "
                                "answer turned back; dense_outside flags the source vertices the part lacks "
-                               "([partial] swap = false turns this off)"], True
+                               "([partial] swap = false turns this off)"], True, False
             return False, [looks + "the partial mode expects the part as the source (swap the two shapes, or "
-                           "[partial] swap = true)"], False
-        return False, [], False
+                           "[partial] swap = true)"], False, False
+        return False, [], False, False
 
     def _partial(self, a: PreparedShape, b: PreparedShape,
                  pairs: Correspondences) -> tuple[Correspondences, np.ndarray, tuple[str, ...]]:

@@ -16,7 +16,8 @@ it is cut, shortest first, until the source's genus is down to the target's:
 3. :func:`cut_handles`: removes the faces touching the shortest loop (a band one ring wide),
    keeps the largest component and repeats while the genus is above the requested one.
 
-Pure functions on arrays (the cuts memoised by content, :data:`CUT_CACHE_SIZE`); no eigensolve. Used by the partial mode (``[partial] weld_cut``).
+Pure functions on arrays (the cuts memoised by content, :data:`CUT_CACHE_SIZE`); no eigensolve.
+Used by the partial mode (``[partial] weld_cut``).
 What it cannot see: a contact glued next to an existing junction (thighs merged from the
 crotch down) shortens paths without adding a handle, so genus alone does not reveal it.
 """
@@ -80,7 +81,6 @@ class WeldCut:
     def __post_init__(self) -> None:
         set_frozen(self, "to_input", readonly(self.to_input, np.int64))
         set_frozen(self, "lengths", readonly(self.lengths, np.float64))
-        set_frozen(self, "loops", tuple(readonly(loop, np.int64) for loop in self.loops))
         set_frozen(self, "loops", tuple(readonly(loop, np.int64) for loop in self.loops))
 
 
