@@ -170,3 +170,32 @@ def test_partial_shapes_only_when_named(ball: Path, tmp_path: Path) -> None:
         share = {1: 0.1, 5: 0.4}[pair.strength]
         assert 1 - src.area / null.area >= share - 0.03
         assert pair.extra["exact"] is True and "removed" in pair.extra["note"]
+
+
+def test_part_as_target_writes_the_reversed_pairs(ball: Path, tmp_path: Path, capsys) -> None:
+    from hiercorr.bench.manifest import load_manifest, pair_ground_truth
+    from hiercorr.cli import commands as cli
+
+    null = read_mesh(ball)
+    mirror = np.arange(null.n_vertices)[::-1].copy()
+    sym = write_vertex_map(mirror, tmp_path / "in" / "ball.sym.txt")
+    manifest = make_benchmark(ball, tmp_path / "r", symmetry_path=sym, transformations=("partial", "noise"),
+                              strengths=(3,), part_as_target=True)
+    fwd, rev = load_manifest(manifest), load_manifest(manifest.with_name("ball_reversed.json"))
+    assert len(rev) == len(fwd) == 2
+    for f, r in zip(fwd.pairs, rev.pairs):
+        assert (r.source.name, r.target.name) == (f.target.name, f.source.name) and r.transformation == f.transformation
+        part = read_mesh(f.source.mesh)
+        truth, _ = pair_ground_truth(f, part.n_vertices, null.n_vertices)
+        inverse, flip = pair_ground_truth(r, null.n_vertices, part.n_vertices)
+        kept = inverse >= 0
+        np.testing.assert_array_equal(truth[inverse[kept]], np.flatnonzero(kept))  # the inverse, where defined
+        assert kept.sum() == (truth >= 0).sum()
+        np.testing.assert_array_equal(flip, inverse[mirror])
+        if f.transformation == "partial":
+            assert 0.5 < kept.mean() < 0.95  # the null vertices the part lacks have no image
+    without = make_benchmark(ball, tmp_path / "n", transformations=("noise",), strengths=(1,))
+    assert not without.with_name("ball_reversed.json").exists()
+    assert cli.main(["make-benchmark", str(ball), "--out", str(tmp_path / "c"), "--transformations", "holes",
+                     "--strengths", "2", "--part-as-target"]) == 0
+    assert "reversed manifest" in capsys.readouterr().out and (tmp_path / "c" / "ball_reversed.json").is_file()

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from hiercorr.bench.perturb import ALL_GENERATED, GENERATED_TRANSFORMATIONS, LEVELS, STRENGTHS, perturb
 from hiercorr.errors import ConfigError, OutputExistsError
@@ -48,16 +49,22 @@ def _mesh_suffix(path: Path) -> str:
 
 def _plan(out: Path, name: str, null_path: Path, symmetry: Path | None,
           transformations: Sequence[str], strengths: Sequence[int],
-          poses: Sequence[tuple[Path, Path | None, bool]]) -> dict[str, Path]:
+          poses: Sequence[tuple[Path, Path | None, bool]], reverse: bool = False) -> dict[str, Path]:
     """Every file that will be written, by a key; checks that no two coincide."""
     files: dict[str, Path] = {"manifest": out / f"{name}.json",
                               "null": out / "meshes" / f"{name}{_mesh_suffix(null_path)}"}
     if symmetry is not None:
         files["symmetry"] = out / "maps" / f"{name}.sym.txt"
+    if reverse:
+        files["manifest_reversed"] = out / f"{name}_reversed.json"
     for t in transformations:
         for k in strengths:
             files[f"mesh:{t}-{k}"] = out / "meshes" / f"{name}-{t}-{k}.off"
             files[f"map:{t}-{k}"] = out / "maps" / f"{name}-{t}-{k}.txt"
+            if reverse:
+                files[f"rmap:{t}-{k}"] = out / "maps" / f"{name}-{t}-{k}.reversed.txt"
+                if symmetry is not None:
+                    files[f"rsym:{t}-{k}"] = out / "maps" / f"{name}-{t}-{k}.reversed.sym.txt"
     for i, (mesh_path, gt, _) in enumerate(poses):
         pose = _pose_name(mesh_path)
         files[f"pose:{i}"] = out / "meshes" / f"{pose}{_mesh_suffix(mesh_path)}"
@@ -108,7 +115,7 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
                    transformations: Sequence[str] | None = None,
                    strengths: Sequence[int] = STRENGTHS, seed: int = 0,
                    poses: Sequence[Pose] | None = None, name: str | None = None,
-                   force: bool = False) -> Path:
+                   force: bool = False, part_as_target: bool = False) -> Path:
     """Perturb a null shape at several strengths and write meshes, maps and a manifest.
 
     Parameters
@@ -136,6 +143,11 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
         Name of the null shape and the benchmark; default the null mesh's file stem.
     force : bool
         Overwrite existing files. Without it nothing is written if any output file exists.
+    part_as_target : bool
+        Also write ``out_dir/<name>_reversed.json``: every generated pair the other way round
+        (the null shape as the source, the transformed shape as the target), with the ground
+        truth inverted (each null vertex to its vertex on the transformed shape, -1 where it
+        has none: the part a partial shape lacks) and, with a symmetry map, its symmetric flip.
 
     Returns
     -------
@@ -168,7 +180,7 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
     if not bench or "/" in bench or "\\" in bench:
         raise ConfigError(f"The 'name' parameter of make_benchmark must be a plain file name. Got {bench!r} instead.")
 
-    files = _plan(out, bench, null_path, sym, names, levels, pose_list)
+    files = _plan(out, bench, null_path, sym, names, levels, pose_list, reverse=bool(part_as_target))
     if not force:
         existing = [p for p in files.values() if p.exists()]
         if existing:
@@ -187,6 +199,7 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
     atomic_write_bytes(files["null"], null_path.read_bytes(), force=True)
 
     pairs: list[dict[str, object]] = []
+    reversed_pairs: list[dict[str, object]] = []
     for i, (mesh_path, gt, exact) in enumerate(pose_list):
         pose = _pose_name(mesh_path)
         pose_mesh = read_mesh(mesh_path)
@@ -217,6 +230,9 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
                           "transformation": t, "strength": k, "exact": res.exact,
                           "known_fraction": round(known, 6), "note": res.note})
             log.info("make_benchmark: wrote %s (%d vertices, exact=%s)", label, res.mesh.n_vertices, res.exact)
+            if part_as_target:
+                reversed_pairs.append(_reversed_pair(res.ground_truth, null.n_vertices, label, bench, t, k, files,
+                                                     out, None if sym is None else sym_map))
 
     manifest = {
         "name": bench,
@@ -229,4 +245,29 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
         "pairs": pairs,
     }
     atomic_write_text(files["manifest"], json.dumps(manifest, indent=1) + "\n", force=True)
+    if part_as_target:
+        rev = dict(manifest, name=f"{bench}_reversed", pairs=reversed_pairs,
+                   description=f"the null shape as the source, each transformed shape as the target: "
+                               f"{manifest['description']}")
+        atomic_write_text(files["manifest_reversed"], json.dumps(rev, indent=1) + "\n", force=True)
     return files["manifest"]
+
+
+def _reversed_pair(truth: NDArray[np.int64], n_null: int, label: str, bench: str, t: str, k: int,
+                   files: dict[str, Path], out: Path, sym_map: NDArray[np.int64] | None) -> dict[str, object]:
+    """Write the inverted ground truth of one generated pair (and its symmetric flip) and
+    return its entry of the reversed manifest."""
+    inverse = np.full(n_null, -1, dtype=np.int64)
+    known = truth >= 0
+    inverse[truth[known]] = np.flatnonzero(known)
+    write_vertex_map(inverse, files[f"rmap:{t}-{k}"], force=True,
+                     header=f"ground truth of {bench} -> {label}: each null vertex's vertex on {label}, -1 where it "
+                            "has none (the inverse of the generated map)")
+    entry: dict[str, object] = {"source": bench, "target": label, "ground_truth": _rel(files[f"rmap:{t}-{k}"], out),
+                                "transformation": t, "strength": k, "exact": True,
+                                "known_fraction": round(float(np.mean(inverse >= 0)), 6)}
+    if sym_map is not None:  # the flip of v is the image of its mirror vertex
+        write_vertex_map(inverse[sym_map], files[f"rsym:{t}-{k}"], force=True,
+                         header=f"symmetric flip of the ground truth of {bench} -> {label}")
+        entry["ground_truth_symmetric"] = _rel(files[f"rsym:{t}-{k}"], out)
+    return entry

@@ -310,8 +310,10 @@ def cmd_make_benchmark(args: argparse.Namespace) -> int:
         poses.append((mesh, truth or "identity"))
     path = make_benchmark(args.null, args.out, symmetry_path=args.symmetry, transformations=args.transformations,
                           strengths=tuple(args.strengths), seed=args.seed, poses=poses or None, name=args.name,
-                          force=args.force)
+                          force=args.force, part_as_target=args.part_as_target)
     _say(f"wrote the benchmark manifest {path}")
+    if args.part_as_target:
+        _say(f"wrote the reversed manifest {path.with_name(path.stem + '_reversed.json')}")
     return 0
 
 
@@ -433,6 +435,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="an isometry pair: another pose and its ground truth (default identity)")
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--name", help="benchmark name (default: the null mesh's stem)")
+    sp.add_argument("--part-as-target", action="store_true",
+                    help="also write NAME_reversed.json: every generated pair the other way round (the null "
+                         "shape as the source), the ground truth inverted")
     sp.add_argument("--force", action="store_true")
 
     sp = add("demo", cmd_demo, "match the bundled demo pair and write results and pictures")
