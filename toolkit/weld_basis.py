@@ -19,7 +19,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InvalidMeshError
-from .mesh import Mesh
 from .prepared import PreparedShape
 from .refine_basis import RefineBasis
 from .results import Keypoints
@@ -121,7 +120,7 @@ def cut_shape(shape: PreparedShape, cut: WeldCut) -> PreparedShape:
             or not np.array_equal(cut.mesh.vertices, shape.mesh.vertices[idx])):
         raise InvalidMeshError(f"the weld cut does not belong to this shape: expected a cut of its {n}-vertex mesh "
                                f"(the kept vertices in place), got {idx.size} vertices that are not")
-    mesh = Mesh(shape.mesh.vertices[idx], cut.mesh.faces)
+    mesh = cut.mesh  # its vertices are the kept ones of shape.mesh, checked above; its cached edges come along
     laplacian = cotangent_laplacian(mesh.vertices, mesh.faces)
     spectrum = eigenpairs(mesh.vertices, mesh.faces, shape.spectrum.k, laplacian=laplacian)
     keypoints = Keypoints(kept_vertices(shape.mesh.vertices, cut, shape.keypoints.indices), shape.keypoints.responses)
