@@ -164,3 +164,43 @@ def test_geodesic_solver_is_built_once_and_honours_disabled_plugins(monkeypatch)
         geodesic_solver("heat")
     monkeypatch.delenv(DISABLE_ENV)
     assert geodesic_solver("heat").name == "heat"
+
+
+def _bowtie(k: int = 9) -> tuple[Mesh, int, int, int]:
+    """Two unit squares, [0,1]^2 and [-1,0]^2, sharing only the corner at the origin (a pinch).
+
+    Returns the mesh, the pinch vertex and the far corners (1, 1) and (-1, -1).
+    """
+    t = np.linspace(0.0, 1.0, k)
+    x, y = np.meshgrid(t, t, indexing="ij")
+    quad = np.column_stack([x.ravel(), y.ravel(), np.zeros(k * k)])
+    idx = np.arange(k * k).reshape(k, k)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    # the second square: the first turned by half a turn, its origin the first's vertex 0
+    second = np.arange(k * k) + k * k - 1
+    second[0] = 0
+    vertices = np.vstack([quad, -quad[1:]])
+    mesh = Mesh(vertices, np.vstack([faces, second[faces]]))
+    return mesh, 0, int(idx[-1, -1]), int(second[idx[-1, -1]])
+
+
+def test_geodesics_pass_through_a_pinch_vertex():
+    """A piece hanging on one vertex stays reachable: the repair splits the vertex for the
+    solver, the evaluation joins its copies again (each far corner is sqrt(2) from the pinch)."""
+    mesh, pinch, far_a, far_b = _bowtie()
+    from hiercorr.repair import manifold_report
+
+    assert manifold_report(mesh)["nonmanifold_vertices"] == 1
+    d = geodesic_errors(mesh, [far_a, far_a, pinch, far_b, far_a], [far_b, pinch, far_b, far_a, far_a])
+    assert np.all(np.isfinite(d))
+    assert d[0] == pytest.approx(2 * math.sqrt(2), rel=0.03)
+    assert d[1] == pytest.approx(math.sqrt(2), rel=0.03) and d[2] == pytest.approx(math.sqrt(2), rel=0.03)
+    assert d[3] == pytest.approx(d[0], rel=1e-6) and d[4] == 0.0
+    # within one square the pinch changes nothing: the same distances as on that square alone
+    k = 9
+    half = Mesh(mesh.vertices[: k * k], mesh.faces[: mesh.n_faces // 2])
+    inside = np.array([3, 17, 40, 80])
+    assert np.allclose(geodesic_errors(mesh, inside, inside[::-1]), geodesic_errors(half, inside, inside[::-1]))
+    rep = evaluate(mesh, [far_a], [far_b], np.arange(mesh.n_vertices))
+    assert math.isfinite(rep.mean_error) and rep.mean_error == pytest.approx(2 * math.sqrt(2), rel=0.03)

@@ -145,7 +145,7 @@ BROKEN = {
     "zero-area faces": (_with_degenerate_faces, "cleaning changed the mesh"),
     "duplicated vertices": (_with_duplicated_vertices, "cleaning changed the mesh"),
     "non-manifold edge": (_with_fin, "not a consistently oriented manifold"),
-    "non-manifold vertex": (_with_bow_tie, "manifold"),
+    "non-manifold vertex": (_with_bow_tie, "cut the mesh into 2 pieces; kept the largest"),
     "several components": (_with_far_component, "connected components; kept the largest"),
     "open boundary": (_with_hole, None),
 }

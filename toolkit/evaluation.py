@@ -79,31 +79,73 @@ def _geodesic_solver(method: str) -> Any:
         raise EvaluationError(f"method must name a geodesic solver plugin: {exc}") from None
 
 
+def _pinch_portals(mesh: Mesh, to_input: NDArray[np.int64], wanted: NDArray[np.int64],
+                   solver: Any) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]] | None:
+    """The copies of the vertices the repair split, as portals between the fans they joined.
+
+    A vertex where two fans of faces meet (a pinch, common where a scan or a view was cut) is
+    split by :func:`~hiercorr.repair.make_manifold`; the surface still passes through it, so a
+    geodesic may too. Returns the copies ``(p,)`` (indices into the repaired ``mesh``), the
+    ``(p, p)`` shortest portal-to-portal distances (copies of one input vertex at distance 0) and
+    the ``(p, w)`` distances from each copy to the ``wanted`` vertices; None when nothing was
+    split. One distance field per copy, only the needed columns kept.
+    """
+    counts = np.bincount(to_input)
+    copies = np.flatnonzero(counts[to_input] > 1)
+    if copies.size == 0:
+        return None
+    cols = np.concatenate([copies, wanted])
+    kept = np.empty((copies.size, cols.size))
+    for start in range(0, copies.size, CHUNK):
+        fields = np.asarray(solver.distances(mesh, copies[start:start + CHUNK]), dtype=np.float64)
+        kept[start:start + fields.shape[0]] = fields[:, cols]
+    hop = np.minimum(kept[:, :copies.size], kept[:, :copies.size].T)
+    hop[to_input[copies][:, None] == to_input[copies][None, :]] = 0.0
+    for k in range(copies.size):  # Floyd-Warshall over the few portals
+        np.minimum(hop, hop[:, k:k + 1] + hop[k:k + 1, :], out=hop)
+    return copies, hop, kept[:, copies.size:]
+
+
 def _distance_rows(mesh: Mesh, sources: NDArray[np.int64], targets: list[NDArray[np.int64]],
                    method: GeodesicMethod) -> list[NDArray[np.float64]]:
-    """For each k, d_g(sources[k], targets[i][k]) for every target list, one solve per source."""
+    """For each k, d_g(sources[k], targets[i][k]) for every target list, one solve per source.
+
+    A non-manifold mesh is measured on its repaired copy; paths through the vertices the repair
+    split are kept (:func:`_pinch_portals`), so a piece hanging on a pinch stays reachable.
+    """
     out = [np.full(sources.size, np.nan) for _ in targets]
     if sources.size == 0:
         return out
     from .repair import make_manifold
 
+    solver = _geodesic_solver(method)
     fixed = make_manifold(mesh)  # geometry-central refuses non-manifold meshes
+    portals = None
     if any(fixed.report.values()):
         log.info("evaluating on a repaired copy of the null shape: %s", fixed.report)
         remap = fixed.from_input
         mesh, sources = fixed.mesh, remap[sources]
         targets = [np.where(t >= 0, remap[np.maximum(t, 0)], -1) for t in targets]
-    solver = _geodesic_solver(method)
+        wanted, t_col = np.unique(np.concatenate([np.maximum(t, 0) for t in targets]), return_inverse=True)
+        portals = _pinch_portals(mesh, fixed.to_input, wanted, solver)
+        t_cols = np.split(t_col, len(targets))
     uniq, inverse = np.unique(sources, return_inverse=True)
     for start in range(0, uniq.size, CHUNK):  # (chunk, n) fields at a time, not (M, n)
         chunk = uniq[start:start + CHUNK]
         fields = np.asarray(solver.distances(mesh, chunk), dtype=np.float64)
+        if portals is not None:
+            copies, hop, to_wanted = portals
+            reach = (fields[:, copies][:, :, None] + hop[None]).min(axis=1)  # (chunk, p) to each portal
         for c_idx, src in enumerate(chunk):
             rows = np.flatnonzero(inverse == start + c_idx)
-            for o, tg in zip(out, targets):
+            for i, (o, tg) in enumerate(zip(out, targets)):
                 t = tg[rows]
                 ok = t >= 0
-                o[rows[ok]] = fields[c_idx, t[ok]]
+                d = fields[c_idx, t[ok]]
+                if portals is not None:
+                    via = (reach[c_idx][:, None] + to_wanted[:, t_cols[i][rows[ok]]]).min(axis=0)
+                    d = np.minimum(d, via)
+                o[rows[ok]] = d
     for o, tg in zip(out, targets):
         o[(tg == sources)] = 0.0  # exact zero where the answer is the vertex itself
     return out

@@ -280,8 +280,12 @@ class Pipeline:
             if changed:
                 warnings.append(f"the mesh was not a consistently oriented manifold; repaired: {changed}")
                 work, to_original = fixed.mesh, to_original[fixed.to_input]
-                if work.n_components > 1:
+                if work.n_components > 1:  # pieces that hung on a split (pinch) vertex
                     comp = largest_component(work)
+                    warnings.append(
+                        f"splitting non-manifold vertices cut the mesh into {work.n_components} pieces; kept the "
+                        f"largest ({comp.mesh.n_vertices} of {work.n_vertices} vertices)"
+                    )
                     work, to_original = comp.mesh, to_original[comp.to_input]
         work = _unit_area(work)  # again: decimation and repair change the area a little
         with _timed(timings, "spectrum"):  # the Laplacian is built once, kept for the refiners' basis
