@@ -14,6 +14,7 @@ from hiercorr.bench.perturb import perturb
 from hiercorr.cli.commands import _pipeline, build_parser
 from hiercorr.errors import PartialMatchingError
 from hiercorr.partial_detect import AUTO_AREA_RATIO, AUTO_BOUNDARY, AUTO_CUT_RATIO, AUTO_RIM_SHARE, partial_evidence
+from hiercorr.results import Correspondences
 from hiercorr.welds import boundary_lengths
 
 CFG = {"keypoints": {"n_points": 40}, "solver": {"use": "lap"}}
@@ -178,6 +179,50 @@ def test_a_part_is_matched_by_the_part_matcher(prepared: dict[str, object]) -> N
         Pipeline({"partial": {"part_matcher": 1}})
     with pytest.raises(ConfigError):
         Pipeline({"partial": {"part_matcher": "no_such_matcher"}})
+
+
+def test_a_part_is_matched_twice_and_the_more_consistent_answer_kept(prepared: dict[str, object],
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    a, b = prepared["cut"], prepared["whole"]
+    width = b.point_descriptors.values.shape[1]
+    calls: list[int] = []
+    real = Pipeline._partial
+
+    def counted(self, sa, sb, pairs, keep_from=None):  # type: ignore[no-untyped-def]  # the filter, seen
+        calls.append(sa.point_descriptors.values.shape[1])
+        assert sb.point_descriptors.values.shape[1] == calls[-1]   # both shapes on one band
+        out = real(self, sa, sb, pairs)
+        if keep_from is not None and calls[-1] == keep_from:      # make this hypothesis the poorer one
+            c = out[0]
+            return Correspondences(c.source[:1], c.target[:1], c.level[:1], c.cost[:1]), out[1], out[2]
+        return out
+
+    once = Pipeline({**CFG, "partial": {"local_band": 0}})
+    monkeypatch.setattr(Pipeline, "_partial", counted)
+    base = once.match(a, b)
+    assert calls == [width]                                         # 0: one matching, the whole descriptor
+    calls.clear()
+    Pipeline(CFG).match(a, b)           # the default: a 25% cut keeps more than local_band_ratio of the area
+    assert calls == [width] and Pipeline().config["partial"]["local_band_ratio"] < 0.75
+    twice = Pipeline({**CFG, "partial": {"local_band_ratio": 1.0}})
+    assert twice.config["partial"]["local_band"] == 0.5
+    calls.clear()
+    monkeypatch.setattr(Pipeline, "_partial", lambda self, sa, sb, p: counted(self, sa, sb, p, keep_from=width))
+    local = twice.match(a, b)
+    assert calls == [width, width // 2]                             # the whole descriptor first, then the band
+    assert any("most local 0.5 of its point descriptor" in w for w in local.warnings)
+    assert len(local.keypoint_pairs) > 1                            # the band's own answer, not the cut one
+    monkeypatch.setattr(Pipeline, "_partial", lambda self, sa, sb, p: counted(self, sa, sb, p, keep_from=width // 2))
+    kept = twice.match(a, b)                                        # the band poorer: the whole descriptor's answer
+    np.testing.assert_array_equal(kept.keypoint_pairs, base.keypoint_pairs)
+    np.testing.assert_array_equal(kept.dense, base.dense)
+    assert not any("local_band" in w for w in kept.warnings)
+    calls.clear()
+    twice.match(b, b)                                               # a whole pair: matched once
+    assert calls == []
+    for bad in ({"local_band": 1.5}, {"local_band": -0.1}, {"local_band_ratio": 2.0}):
+        with pytest.raises(ConfigError, match="local_band"):
+            Pipeline({"partial": bad})
 
 
 def test_the_decision_is_logged(prepared: dict[str, object], caplog: pytest.LogCaptureFixture) -> None:

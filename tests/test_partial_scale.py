@@ -18,9 +18,9 @@ from hiercorr.partial_fmap import (
     slanted_size,
     slanted_zoomout,
 )
-from hiercorr.partial_scale import area_ratio, has_boundary, in_target_units, rescaled_descriptors
+from hiercorr.partial_scale import area_ratio, has_boundary, in_target_units, local_band, rescaled_descriptors
 from hiercorr.plugins.partial_refiner import LandmarkDistanceRefiner, PartialFunctionalMapRefiner
-from hiercorr.results import Correspondences, KeypointMatches
+from hiercorr.results import Correspondences, Descriptors, KeypointMatches
 from hiercorr.signatures import wave_kernel_signature
 from hiercorr.spectral import eigenpairs
 
@@ -272,3 +272,19 @@ def test_partial_refiner_runs_only_when_the_source_is_a_part(cut_pair: tuple) ->
     assert calls == []
     pipe.match(part, whole)
     assert calls == [1]
+
+
+def test_local_band_keeps_the_most_local_scales() -> None:
+    values = np.arange(12.0).reshape(2, 6)
+    wks = local_band(Descriptors(values, "wks", np.array([-3.0, -1.0, 0.0, 2.0, 5.0, 7.0])), 0.5)
+    np.testing.assert_array_equal(wks.scales, [2.0, 5.0, 7.0])            # the highest energies
+    np.testing.assert_array_equal(wks.values, values[:, 3:])
+    hks = local_band(Descriptors(values, "hks", np.array([0.5, 0.1, 0.2, 0.9, 0.3, 0.4])), 0.34)  # ceil: 3
+    np.testing.assert_array_equal(hks.scales, [0.1, 0.2, 0.3])            # the shortest times, in column order
+    np.testing.assert_array_equal(hks.values, values[:, [1, 2, 4]])
+    whole = local_band(Descriptors(values, "wks", np.arange(6.0)), 1.0)
+    np.testing.assert_array_equal(whole.values, values)
+    assert local_band(Descriptors(values, "si_hks", np.arange(6.0)), 0.5) is None  # no locality known
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(PartialMatchingError):
+            local_band(Descriptors(values, "wks", np.arange(6.0)), bad)

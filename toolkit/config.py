@@ -180,6 +180,8 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
                 raise ConfigError(f"{owner}: {key} must be a {kind} plugin name or \"\", got {out[key]!r}")
         check_float(owner, "glued_whole_ratio", out["glued_whole_ratio"], low=0.0, high=1.0, closed="right")
         check_float(owner, "glued_snap_radius", out["glued_snap_radius"], low=0.0)
+        check_float(owner, "local_band", out["local_band"], low=0.0, high=1.0)
+        check_float(owner, "local_band_ratio", out["local_band_ratio"], low=0.0, high=1.0)
     elif section == "plugins":
         disable = out["disable"]
         if not isinstance(disable, (list, tuple)) or not all(isinstance(d, str) for d in disable):

@@ -32,6 +32,7 @@ from ._arrays import readonly, set_frozen
 from .errors import HiercorrError
 from .mesh import Mesh
 from .partial_detect import AUTO_AREA_RATIO, AUTO_BOUNDARY, AUTO_CUT_RATIO, AUTO_RIM_SHARE
+from .partial_scale import LOCAL_BAND, LOCAL_BAND_RATIO
 from .qap import replicator_dynamics
 from .weld_basis import GLUED_WHOLE_RATIO
 
@@ -375,7 +376,8 @@ PARTIAL_DEFAULTS: dict[str, object] = {
     "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "border_radius": 0.05, "min_trust": 0.5,
     "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic", "weld_cut": True,
     "glued_refiner": "fmap", "glued_whole_ratio": GLUED_WHOLE_RATIO, "glued_snap_radius": 0.0,
-    "swap": True, "part_matcher": "flat",
+    "swap": True, "part_matcher": "flat", "local_band": LOCAL_BAND,
+    "local_band_ratio": LOCAL_BAND_RATIO,
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
 ``enabled``, ``true`` (``hiercorr match --partial``), ``false`` (the paper's behaviour) or
@@ -413,7 +415,11 @@ matched the other way and the answer turned back (:mod:`hiercorr.swap`; false: m
 given, with a warning under ``"auto"``); ``part_matcher``, the matcher plugin of a source
 that is a part of the target in partial mode (``"flat"``: one IQP over all keypoints, since
 the part's decomposition tree does not follow the whole's; ``""``: ``[matching]``, the eleventh
-session's; docs/calibration.md, "Twelfth session");
+session's; docs/calibration.md, "Twelfth session"); ``local_band``, a part in partial mode is
+matched a second time on that share of its point descriptor's most local scales (on both shapes,
+:func:`hiercorr.partial_scale.local_band`) and the answer with more consistent pairs kept (0: once,
+on the whole descriptor, the twelfth session's; docs/calibration.md, "Thirteenth session"), where the
+part keeps at most ``local_band_ratio`` of the target's area;
 docs/paper-reading.md, "Issue 15, partial shapes (fourth session)", has the measurements."""
 
 

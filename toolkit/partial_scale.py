@@ -32,7 +32,8 @@ from .results import Descriptors
 from .signatures import heat_kernel_signature, wave_kernel_signature
 from .tree import DecompositionTree
 
-__all__ = ["AREA_RATIO_SOURCES", "has_boundary", "area_ratio", "rescaled_descriptors", "in_target_units"]
+__all__ = ["AREA_RATIO_SOURCES", "LOCAL_BAND", "LOCAL_BAND_RATIO", "has_boundary", "area_ratio", "rescaled_descriptors", "in_target_units",
+           "local_band"]
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +45,18 @@ working mesh has a boundary (a cut, a view, a hole: a closed source is taken as 
 closed shapes in other units, or glued contacts, are not rescaled); ``units_always``, the same
 for any source; ``none``, 1 (the third session's partial mode: both shapes at unit area, the
 filter estimating a relative scale)."""
+
+
+LOCAL_BAND = 0.5
+"""Share of a part's point-descriptor scales kept, the most local ones, for the second way a
+part is matched (``[partial] local_band``; the experiment: docs/calibration.md, "Thirteenth
+session")."""
+
+LOCAL_BAND_RATIO = 0.65
+"""The second way is tried only on a part keeping at most this share of the target's area
+(``[partial] local_band_ratio``): on parts with 10-25% removed the local band's larger
+consistent sets were the worse answers more often than not (docs/calibration.md, "Thirteenth
+session")."""
 
 
 def has_boundary(mesh: Mesh) -> bool:
@@ -173,3 +186,38 @@ def in_target_units(source: PreparedShape, target: PreparedShape, ratio: float, 
     log.info("partial: source in the target's units (area ratio %.3f, lengths x %.3f)", ratio, length)
     return dataclasses.replace(source, geodesics=source.geodesics * length, tree=tree,
                                region_descriptors=region, point_descriptors=point)
+
+
+def local_band(desc: Descriptors, share: float) -> Descriptors | None:
+    """The columns of ``desc`` at its most local scales: the highest WKS energies or the shortest
+    HKS times, ``ceil(share * d)`` of the ``d``.
+
+    A large cut changes a shape's low eigenfunctions everywhere (they span the whole shape), so
+    the global columns of a part's HKS / WKS no longer match the whole's; the local ones change
+    only near the cut. Measured on parts with half the area and more removed: the true target
+    keypoint among the five nearest by descriptor for 0.66-0.70 of a plane cut's keypoints with
+    the upper half of the WKS, 0.20-0.31 with all of it (docs/calibration.md, "Thirteenth
+    session"); single views, whose long rims add boundary modes to the spectrum, are the
+    opposite (hence two hypotheses, :meth:`hiercorr.Pipeline.match`).
+
+    Parameters
+    ----------
+    desc : Descriptors
+        ``name`` ``"hks"`` or ``"wks"``; scales ascending as the plugins make them.
+    share : float
+        In (0, 1].
+
+    Returns
+    -------
+    Descriptors or None
+        The ``(k, ceil(share d))`` band; None for other descriptors (no locality known).
+    """
+    if desc.name not in ("hks", "wks"):
+        return None
+    if not 0.0 < share <= 1.0:
+        raise PartialMatchingError(f"the local band must be a share in (0, 1], got {share!r}")
+    d = desc.values.shape[1]
+    keep = max(1, math.ceil(share * d))
+    order = np.argsort(desc.scales, kind="stable")
+    cols = np.sort(order[:keep] if desc.name == "hks" else order[d - keep:])
+    return Descriptors(values=desc.values[:, cols], name=desc.name, scales=desc.scales[cols])

@@ -424,20 +424,13 @@ class Pipeline:
                 with _timed(timings, "weld_cut"):
                     a, b, weld_warnings, cuts = self._cut_welds(a, b)
             a, ratio = self._in_target_units(a, b)
-        matcher = self._part_matcher if partial and part and self._part_matcher is not None else \
-            self._plugins["matching"]
-        with _timed(timings, "matching"):
-            found = matcher.match(a, b, self._plugins["solver"])
-        pairs = found.pairs
-        unmatched, reasons = np.setdiff1d(np.arange(len(a.keypoints)), pairs.source), None
-        if partial:  # issue 15: consistent matches only (hiercorr.partial)
-            with _timed(timings, "partial"):
-                pairs, unmatched, reasons = self._partial(a, b, pairs)
+        a, b, found, (pairs, unmatched, reasons), band_note = self._matched(a, b, partial, part, ratio, timings)
         src = a.keypoint_vertices_original[pairs.source]
         tgt = b.keypoint_vertices_original[pairs.target]
         corr = Correspondences(src, tgt, pairs.level, pairs.cost)
         timings["solver"] = found.solver_seconds
         warnings = [f"source: {w}" for w in a.warnings] + [f"target: {w}" for w in b.warnings] + notes + weld_warnings
+        warnings += band_note
         for w in warnings:  # the matcher logged its own as they happened
             log.warning("%s", w)
         warnings += list(found.warnings)
@@ -462,6 +455,51 @@ class Pipeline:
             unmatched_reasons=reasons if reasons is not None else ("not_assigned",) * unmatched.size,
             partial=partial,
         )
+
+    def _matched(self, a: PreparedShape, b: PreparedShape, partial: bool, part: bool, ratio: float,
+                 timings: dict[str, float]
+                 ) -> tuple[PreparedShape, PreparedShape, Any, tuple[Correspondences, np.ndarray, Any], list[str]]:
+        """The matcher's answer, filtered in partial mode: the two shapes it was found on, the
+        matcher's result, (pairs, unmatched keypoints, their reasons or None) and a note.
+
+        A part in partial mode (``part``) keeping at most ``[partial] local_band_ratio`` of the
+        target's area (``ratio``) is matched twice (``local_band`` > 0): with the whole point
+        descriptor and with its most local scales on both shapes
+        (:func:`hiercorr.partial_scale.local_band`); the answer with more consistent pairs is
+        kept (the first on a tie). The solver time is the two's sum.
+        """
+        settings = self.config["partial"]
+        matcher = self._part_matcher if partial and part and self._part_matcher is not None else \
+            self._plugins["matching"]
+        tries = [(a, b)]
+        share = float(settings["local_band"])
+        if partial and part and share > 0 and ratio <= settings["local_band_ratio"]:
+            from .partial_scale import local_band
+
+            la, lb = local_band(a.point_descriptors, share), local_band(b.point_descriptors, share)
+            if la is not None and lb is not None:
+                tries.append((dataclasses.replace(a, point_descriptors=la), dataclasses.replace(b, point_descriptors=lb)))
+        best: Any = None
+        seconds, counts = 0.0, []
+        for n, (sa, sb) in enumerate(tries):
+            with _timed(timings, "matching"):
+                found = matcher.match(sa, sb, self._plugins["solver"])
+            seconds += found.solver_seconds
+            kept: tuple[Correspondences, np.ndarray, tuple[str, ...] | None] = (
+                found.pairs, np.setdiff1d(np.arange(len(sa.keypoints)), found.pairs.source), None)
+            if partial:  # issue 15: consistent matches only (hiercorr.partial)
+                with _timed(timings, "partial"):
+                    kept = self._partial(sa, sb, found.pairs)
+            counts.append(len(kept[0]))
+            if best is None or counts[-1] > len(best[3][0]):
+                best = (sa, sb, found, kept, n)
+        sa, sb, found, kept, n = best
+        if len(tries) > 1:
+            log.info("partial: %d consistent pairs with the whole point descriptor, %d with its local band; "
+                     "kept the %s", counts[0], counts[1], "local band" if n else "whole descriptor")
+        note = [f"the part was matched on the most local {share:g} of its point descriptor's scales ([partial] "
+                "local_band), which gave more consistent pairs than the whole descriptor"] if n == 1 else []
+        return sa, sb, dataclasses.replace(found, solver_seconds=seconds), kept, note
 
     def _partial_on(self, a: PreparedShape, b: PreparedShape) -> tuple[bool, list[str], bool, bool]:
         """Whether the partial mode runs on this pair (``[partial] enabled``; for ``"auto"``,
