@@ -4,6 +4,7 @@ contacts, and the whole shapes (with holes, in other units) it must leave alone.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -205,14 +206,15 @@ def test_a_part_is_matched_twice_and_the_more_consistent_answer_kept(prepared: d
     Pipeline(CFG).match(a, b)           # the default: a 25% cut keeps more than local_band_ratio of the area
     assert calls == [width] and Pipeline().config["partial"]["local_band_ratio"] < 0.75
     twice = Pipeline({**CFG, "partial": {"local_band_ratio": 1.0}})
-    assert twice.config["partial"]["local_band"] == 0.5
+    band = math.ceil(twice.config["partial"]["local_band"] * width)
+    assert 0 < band < width
     calls.clear()
     monkeypatch.setattr(Pipeline, "_partial", lambda self, sa, sb, p: counted(self, sa, sb, p, keep_from=width))
     local = twice.match(a, b)
-    assert calls == [width, width // 2]                             # the whole descriptor first, then the band
-    assert any("most local 0.5 of its point descriptor" in w for w in local.warnings)
+    assert calls == [width, band]                             # the whole descriptor first, then the band
+    assert any("most local 0.35 of its point descriptor" in w for w in local.warnings)
     assert len(local.keypoint_pairs) > 1                            # the band's own answer, not the cut one
-    monkeypatch.setattr(Pipeline, "_partial", lambda self, sa, sb, p: counted(self, sa, sb, p, keep_from=width // 2))
+    monkeypatch.setattr(Pipeline, "_partial", lambda self, sa, sb, p: counted(self, sa, sb, p, keep_from=band))
     kept = twice.match(a, b)                                        # the band poorer: the whole descriptor's answer
     np.testing.assert_array_equal(kept.keypoint_pairs, base.keypoint_pairs)
     np.testing.assert_array_equal(kept.dense, base.dense)

@@ -47,7 +47,7 @@ for any source; ``none``, 1 (the third session's partial mode: both shapes at un
 filter estimating a relative scale)."""
 
 
-LOCAL_BAND = 0.5
+LOCAL_BAND = 0.35
 """Share of a part's point-descriptor scales kept, the most local ones, for the second way a
 part is matched (``[partial] local_band``; the experiment: docs/calibration.md, "Thirteenth
 session")."""
