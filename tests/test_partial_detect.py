@@ -14,7 +14,15 @@ from hiercorr import ConfigError, Mesh, Pipeline
 from hiercorr.bench.perturb import perturb
 from hiercorr.cli.commands import _pipeline, build_parser
 from hiercorr.errors import PartialMatchingError
-from hiercorr.partial_detect import AUTO_AREA_RATIO, AUTO_BOUNDARY, AUTO_CUT_RATIO, AUTO_RIM_SHARE, partial_evidence
+from hiercorr.partial_detect import (
+    AUTO_AREA_RATIO,
+    AUTO_BOUNDARY,
+    AUTO_CUT_RATIO,
+    AUTO_RIM_SHARE,
+    PartialDecision,
+    decide_partial,
+    partial_evidence,
+)
 from hiercorr.results import Correspondences
 from hiercorr.welds import boundary_lengths
 
@@ -267,3 +275,21 @@ def test_cli_says_when_the_target_was_a_part(shapes: dict[str, Mesh], tmp_path, 
     out = capsys.readouterr().out
     assert "the target is a part of the source: matched the other way" in out
     assert json.loads((tmp_path / "r.json").read_text())["swapped"] is True
+
+
+def test_the_decision_of_each_setting(prepared: dict[str, object]) -> None:
+    from hiercorr.partial import PARTIAL_DEFAULTS
+
+    cut, whole = prepared["cut"], prepared["whole"]
+    auto = dict(PARTIAL_DEFAULTS)
+    assert decide_partial(cut, whole, {**auto, "enabled": False}) == PartialDecision(False)
+    assert decide_partial(cut, whole, {**auto, "enabled": True}) == PartialDecision(True, source_is_part=True)
+    on = decide_partial(cut, whole, auto)
+    assert on.partial and on.source_is_part and not on.swap and "the part matched by 'flat'" in on.notes[0]
+    assert decide_partial(whole, whole, auto) == PartialDecision(False)
+    for enabled in ("auto", True):                                 # a part given as the target: swapped
+        rev = decide_partial(whole, cut, {**auto, "enabled": enabled})
+        assert rev.swap and not rev.partial and "matched the other way" in rev.notes[0]
+    kept = decide_partial(whole, cut, {**auto, "swap": False})
+    assert not kept.swap and not kept.partial and "swap the two shapes" in kept.notes[0]
+    assert decide_partial(whole, cut, {**auto, "enabled": True, "swap": False}) == PartialDecision(True)

@@ -29,14 +29,16 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from .errors import PartialMatchingError
 from .prepared import PreparedShape
 from .welds import boundary_lengths, surface_genus
 
 __all__ = ["AUTO_AREA_RATIO", "AUTO_CUT_RATIO", "AUTO_RIM_SHARE", "AUTO_BOUNDARY", "PartialEvidence",
-           "part_reason", "partial_evidence"]
+           "PartialDecision", "part_reason", "partial_evidence", "decide_partial"]
 
 log = logging.getLogger(__name__)
 
@@ -192,3 +194,70 @@ def partial_evidence(source: PreparedShape, target: PreparedShape, *, max_area_r
              "-> %s", ratio, rim_s, rim_t, share_s, share_t, genus[0], genus[1], reason or "whole shapes")
     return PartialEvidence(partial=bool(reason), reason=reason, area_ratio=float(ratio), longest_boundary=rim_s,
                            rim_share=share_s, genus=genus, target_is_part=target_part, source_is_part=bool(why))
+
+
+@dataclass(frozen=True)
+class PartialDecision:
+    """What :meth:`hiercorr.Pipeline.match` does with a pair in the partial mode's respect.
+
+    Attributes
+    ----------
+    partial : bool
+        The partial mode runs (the source matched as it is given).
+    notes : tuple of str
+        The warnings that say why (empty when the mode was asked for or is off).
+    swap : bool
+        The target is a part of the source: the two are matched the other way in partial mode
+        and the answer turned back (:mod:`hiercorr.swap`); ``notes[0]`` says so.
+    source_is_part : bool
+        The source is a part of the target (:attr:`PartialEvidence.source_is_part`): matched by
+        ``[partial] part_matcher`` in partial mode.
+    """
+
+    partial: bool
+    notes: tuple[str, ...] = ()
+    swap: bool = False
+    source_is_part: bool = False
+
+
+def decide_partial(source: PreparedShape, target: PreparedShape, settings: Mapping[str, Any]) -> PartialDecision:
+    """Whether the partial mode runs on a pair, from a resolved ``[partial]`` section.
+
+    ``enabled = false``: never; ``true``: always (and a part given as the target still swapped
+    when ``swap``); ``"auto"``: where :func:`partial_evidence` finds a part or glued contacts.
+
+    Parameters
+    ----------
+    source, target : PreparedShape
+    settings : mapping
+        ``enabled``, ``swap``, ``part_matcher`` and the ``auto_*`` thresholds
+        (:data:`hiercorr.partial.PARTIAL_DEFAULTS`).
+
+    Returns
+    -------
+    PartialDecision
+    """
+    if settings["enabled"] is False:
+        return PartialDecision(False)
+    ev = partial_evidence(source, target, max_area_ratio=settings["auto_area_ratio"],
+                          cut_ratio=settings["auto_cut_ratio"], min_rim_share=settings["auto_rim_share"],
+                          min_boundary=settings["auto_boundary"])
+    swap = bool(settings["swap"] and ev.target_is_part)
+    if settings["enabled"] is True and not swap:  # the mode asked for: on, whatever the evidence
+        return PartialDecision(True, source_is_part=ev.source_is_part)
+    if ev.partial:
+        matcher = (f"; the part matched by {settings['part_matcher']!r}"
+                   if ev.source_is_part and settings["part_matcher"] else "")
+        return PartialDecision(True, (f"partial mode on ([partial] enabled = \"auto\"): {ev.reason}{matcher}; "
+                                      "matches without a consistent target are left unmatched (enabled = false "
+                                      "turns this off)",), source_is_part=ev.source_is_part)
+    if not ev.target_is_part:
+        return PartialDecision(False)
+    looks = (f"the target keeps {1 / ev.area_ratio:.2f} of the source's area and has a long rim: it looks like "
+             "a part of the source; ")
+    if swap:
+        return PartialDecision(False, (looks + "matched the other way in partial mode (the part as the source) "
+                                       "and the answer turned back; dense_outside flags the source vertices the "
+                                       "part lacks ([partial] swap = false turns this off)",), swap=True)
+    return PartialDecision(False, (looks + "the partial mode expects the part as the source (swap the two "
+                                   "shapes, or [partial] swap = true)",))

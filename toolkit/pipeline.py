@@ -402,14 +402,16 @@ class Pipeline:
         with _timed(timings, "prepare_target"):
             b = self.prepare(target)
         with _timed(timings, "partial_check"):
-            partial, notes, swap, part = self._partial_on(a, b)
-        if swap:  # the part given as the target: matched as the source, the answer turned back
+            from .partial_detect import decide_partial
+
+            plan = decide_partial(a, b, self.config["partial"])
+        if plan.swap:  # the part given as the target: matched as the source, the answer turned back
             from .swap import turn_back
 
-            for w in notes:
+            for w in plan.notes:
                 log.warning("%s", w)
-            return turn_back(self._match_prepared(b, a, True, [], timings, part=True), a.original, notes[0])
-        return self._match_prepared(a, b, partial, notes, timings, part=part)
+            return turn_back(self._match_prepared(b, a, True, [], timings, part=True), a.original, plan.notes[0])
+        return self._match_prepared(a, b, plan.partial, list(plan.notes), timings, part=plan.source_is_part)
 
     def _match_prepared(self, a: PreparedShape, b: PreparedShape, partial: bool, notes: list[str],
                         timings: dict[str, float], *, part: bool = False) -> MatchResult:
@@ -500,37 +502,6 @@ class Pipeline:
         note = [f"the part was matched on the most local {share:g} of its point descriptor's scales ([partial] "
                 "local_band), which gave more consistent pairs than the whole descriptor"] if n == 1 else []
         return sa, sb, dataclasses.replace(found, solver_seconds=seconds), kept, note
-
-    def _partial_on(self, a: PreparedShape, b: PreparedShape) -> tuple[bool, list[str], bool, bool]:
-        """Whether the partial mode runs on this pair (``[partial] enabled``; for ``"auto"``,
-        :func:`hiercorr.partial_detect.partial_evidence`), the warnings that say why, whether
-        the target is a part to be matched the other way (``[partial] swap``, with ``enabled =
-        "auto"`` or ``true``), and whether the source is a part of the target (the evidence's
-        :attr:`~hiercorr.partial_detect.PartialEvidence.source_is_part`)."""
-        part = self.config["partial"]
-        if part["enabled"] is False:
-            return False, [], False, False
-        from .partial_detect import partial_evidence
-
-        ev = partial_evidence(a, b, max_area_ratio=part["auto_area_ratio"], cut_ratio=part["auto_cut_ratio"],
-                              min_rim_share=part["auto_rim_share"], min_boundary=part["auto_boundary"])
-        swap = bool(part["swap"] and ev.target_is_part)
-        if part["enabled"] is True and not swap:  # the mode asked for: on, whatever the evidence
-            return True, [], False, ev.source_is_part
-        if ev.partial:
-            matcher = f"; the part matched by {part['part_matcher']!r}" if ev.source_is_part and part["part_matcher"] else ""
-            return True, [f"partial mode on ([partial] enabled = \"auto\"): {ev.reason}{matcher}; matches without a "
-                          "consistent target are left unmatched (enabled = false turns this off)"], False, ev.source_is_part
-        if ev.target_is_part:
-            looks = (f"the target keeps {1 / ev.area_ratio:.2f} of the source's area and has a long rim: it looks "
-                     "like a part of the source; ")
-            if swap:
-                return False, [looks + "matched the other way in partial mode (the part as the source) and the "
-                               "answer turned back; dense_outside flags the source vertices the part lacks "
-                               "([partial] swap = false turns this off)"], True, False
-            return False, [looks + "the partial mode expects the part as the source (swap the two shapes, or "
-                           "[partial] swap = true)"], False, False
-        return False, [], False, False
 
     def _partial(self, a: PreparedShape, b: PreparedShape,
                  pairs: Correspondences) -> tuple[Correspondences, np.ndarray, tuple[str, ...]]:
