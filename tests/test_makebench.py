@@ -199,3 +199,31 @@ def test_part_as_target_writes_the_reversed_pairs(ball: Path, tmp_path: Path, ca
     assert cli.main(["make-benchmark", str(ball), "--out", str(tmp_path / "c"), "--transformations", "holes",
                      "--strengths", "2", "--part-as-target"]) == 0
     assert "reversed manifest" in capsys.readouterr().out and (tmp_path / "c" / "ball_reversed.json").is_file()
+
+
+def test_then_composes_a_second_transformation(ball: Path, tmp_path: Path) -> None:
+    from hiercorr.bench.manifest import load_manifest, pair_ground_truth
+    from hiercorr.bench.perturb import perturb
+    from hiercorr.cli import commands as cli
+
+    null = read_mesh(ball)
+    manifest = make_benchmark(ball, tmp_path / "t", transformations=("partial", "sampling"), strengths=(3,),
+                              then=("noise", 2), seed=4)
+    m = load_manifest(manifest)
+    assert [p.transformation for p in m.pairs] == ["partial+noise", "sampling+noise"]
+    doc = json.loads(manifest.read_text())
+    assert doc["generator"]["then"]["transformation"] == "noise" and "followed by noise" in doc["description"]
+    for pair, t in zip(m.pairs, ("partial", "sampling")):
+        first = perturb(null, t, 3, seed=4)
+        second = perturb(first.mesh, "noise", 2, seed=4)       # what was written: the noisy part
+        src = read_mesh(pair.source.mesh)
+        np.testing.assert_allclose(src.vertices, second.mesh.vertices, atol=1e-6)
+        truth, _ = pair_ground_truth(pair, src.n_vertices, null.n_vertices)
+        np.testing.assert_array_equal(truth, first.ground_truth[second.ground_truth])
+        assert pair.extra["exact"] == (first.exact and second.exact) and "then noise 2" in pair.extra["note"]
+    for bad in (("noise",), ("nothing", 2), ("noise", 9)):
+        with pytest.raises(ConfigError, match="then"):
+            make_benchmark(ball, tmp_path / "bad", transformations=("partial",), strengths=(1,), then=bad)
+    assert cli.main(["make-benchmark", str(ball), "--out", str(tmp_path / "c"), "--transformations", "partial",
+                     "--strengths", "2", "--then", "noise", "1"]) == 0
+    assert load_manifest(tmp_path / "c" / "ball.json").pairs[0].transformation == "partial+noise"

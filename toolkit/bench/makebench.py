@@ -14,6 +14,7 @@ The same arguments give byte-identical files (no dates, no absolute paths in any
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -23,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from hiercorr.bench.perturb import ALL_GENERATED, GENERATED_TRANSFORMATIONS, LEVELS, STRENGTHS, perturb
+from hiercorr.bench.perturb import ALL_GENERATED, GENERATED_TRANSFORMATIONS, LEVELS, STRENGTHS, Perturbed, perturb
 from hiercorr.errors import ConfigError, OutputExistsError
 from hiercorr.fileio import atomic_write_bytes, atomic_write_text
 from hiercorr.mapfiles import read_vertex_map, write_vertex_map
@@ -115,7 +116,8 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
                    transformations: Sequence[str] | None = None,
                    strengths: Sequence[int] = STRENGTHS, seed: int = 0,
                    poses: Sequence[Pose] | None = None, name: str | None = None,
-                   force: bool = False, part_as_target: bool = False) -> Path:
+                   force: bool = False, part_as_target: bool = False,
+                   then: tuple[str, int] | None = None) -> Path:
     """Perturb a null shape at several strengths and write meshes, maps and a manifest.
 
     Parameters
@@ -148,6 +150,10 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
         (the null shape as the source, the transformed shape as the target), with the ground
         truth inverted (each null vertex to its vertex on the transformed shape, -1 where it
         has none: the part a partial shape lacks) and, with a symmetry map, its symmetric flip.
+    then : (str, int), optional
+        A second transformation and strength applied to every generated shape after the first,
+        with the same seed (a part with a scan's noise: ``("noise", 2)``); the ground truth is
+        the two maps composed and the pair's transformation reads ``"partial+noise"``.
 
     Returns
     -------
@@ -173,6 +179,11 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
                 f"{list(ALL_GENERATED)} (isometry pairs come from poses=). Got {t!r} instead."
             )
     levels = [check_int("make_benchmark", "strengths", k, low=1, high=5) for k in strengths]
+    if then is not None:
+        if not (isinstance(then, (tuple, list)) and len(then) == 2 and then[0] in ALL_GENERATED):
+            raise ConfigError(f"The 'then' parameter of make_benchmark must be (a name from {list(ALL_GENERATED)}, "
+                              f"a strength). Got {then!r} instead.")
+        then = (str(then[0]), check_int("make_benchmark", "then", then[1], low=1, high=5))
     seed = check_int("make_benchmark", "seed", seed, low=0)
     pose_list = _normalise_poses(poses)
     sym = None if symmetry_path is None else Path(symmetry_path)
@@ -219,6 +230,9 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
     for t in names:
         for k in levels:
             res = perturb(null, t, k, seed=seed)
+            kind = t
+            if then is not None:  # a second perturbation of the first's result, the maps composed
+                res, kind = _then(res, then, seed), f"{t}+{then[0]}"
             label = f"{bench}-{t}-{k}"
             write_mesh(res.mesh, files[f"mesh:{t}-{k}"], force=True)
             write_vertex_map(res.ground_truth, files[f"map:{t}-{k}"], force=True,
@@ -227,7 +241,7 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
             known = float(np.mean(res.ground_truth >= 0))
             pairs.append({"source": label, "target": bench,
                           "ground_truth": _rel(files[f"map:{t}-{k}"], out),
-                          "transformation": t, "strength": k, "exact": res.exact,
+                          "transformation": kind, "strength": k, "exact": res.exact,
                           "known_fraction": round(known, 6), "note": res.note})
             log.info("make_benchmark: wrote %s (%d vertices, exact=%s)", label, res.mesh.n_vertices, res.exact)
             if part_as_target:
@@ -238,9 +252,12 @@ def make_benchmark(null_mesh_path: PathLike, out_dir: PathLike, *,
         "name": bench,
         "description": (f"SHREC'10-style perturbations of {null_path.name} ({null.n_vertices} vertices): "
                         f"{', '.join(names) or 'none'} at strengths {levels}, seed {seed}"
+                        + (f", each followed by {then[0]} at strength {then[1]}" if then is not None else "")
                         + (f", and {len(pose_list)} isometry poses" if pose_list else "")),
         "source": _SOURCE,
-        "generator": {"seed": seed, "levels": {t: LEVELS[t] for t in names}},
+        "generator": {"seed": seed, "levels": {t: LEVELS[t] for t in names},
+                      **({"then": {"transformation": then[0], "strength": then[1], "levels": LEVELS[then[0]]}}
+                         if then is not None else {})},
         "shapes": shapes,
         "pairs": pairs,
     }
@@ -271,3 +288,14 @@ def _reversed_pair(truth: NDArray[np.int64], n_null: int, label: str, bench: str
                          header=f"symmetric flip of the ground truth of {bench} -> {label}")
         entry["ground_truth_symmetric"] = _rel(files[f"rsym:{t}-{k}"], out)
     return entry
+
+
+def _then(first: Perturbed, then: tuple[str, int], seed: int) -> Perturbed:
+    """``then`` applied to ``first``'s mesh: the ground truth composed (``-1`` kept), exact when
+    both are, both notes."""
+    second = perturb(first.mesh, then[0], then[1], seed=seed)
+    known = second.ground_truth >= 0
+    truth = np.full(second.ground_truth.size, -1, dtype=np.int64)
+    truth[known] = first.ground_truth[second.ground_truth[known]]
+    return dataclasses.replace(second, ground_truth=truth, exact=first.exact and second.exact,
+                               note=f"{first.note}; then {then[0]} {then[1]}: {second.note}")

@@ -310,7 +310,8 @@ def cmd_make_benchmark(args: argparse.Namespace) -> int:
         poses.append((mesh, truth or "identity"))
     path = make_benchmark(args.null, args.out, symmetry_path=args.symmetry, transformations=args.transformations,
                           strengths=tuple(args.strengths), seed=args.seed, poses=poses or None, name=args.name,
-                          force=args.force, part_as_target=args.part_as_target)
+                          force=args.force, part_as_target=args.part_as_target,
+                          then=None if args.then is None else (args.then[0], int(args.then[1])))
     _say(f"wrote the benchmark manifest {path}")
     if args.part_as_target:
         _say(f"wrote the reversed manifest {path.with_name(path.stem + '_reversed.json')}")
@@ -438,6 +439,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--part-as-target", action="store_true",
                     help="also write NAME_reversed.json: every generated pair the other way round (the null "
                          "shape as the source), the ground truth inverted")
+    sp.add_argument("--then", nargs=2, metavar=("T", "S"),
+                    help="a second transformation at strength S applied after each (a part with noise: "
+                         "--then noise 2); the ground truth composed")
     sp.add_argument("--force", action="store_true")
 
     sp = add("demo", cmd_demo, "match the bundled demo pair and write results and pictures")
