@@ -133,18 +133,17 @@ def _distance_rows(mesh: Mesh, sources: NDArray[np.int64], targets: list[NDArray
     for start in range(0, uniq.size, CHUNK):  # (chunk, n) fields at a time, not (M, n)
         chunk = uniq[start:start + CHUNK]
         fields = np.asarray(solver.distances(mesh, chunk), dtype=np.float64)
-        if portals is not None:
-            copies, hop, to_wanted = portals
-            reach = (fields[:, copies][:, :, None] + hop[None]).min(axis=1)  # (chunk, p) to each portal
         for c_idx, src in enumerate(chunk):
             rows = np.flatnonzero(inverse == start + c_idx)
+            if portals is not None:  # the shortest way to each portal, through the others
+                copies, hop, to_wanted = portals
+                reach = (fields[c_idx, copies][:, None] + hop).min(axis=0)
             for i, (o, tg) in enumerate(zip(out, targets)):
                 t = tg[rows]
                 ok = t >= 0
                 d = fields[c_idx, t[ok]]
                 if portals is not None:
-                    via = (reach[c_idx][:, None] + to_wanted[:, t_cols[i][rows[ok]]]).min(axis=0)
-                    d = np.minimum(d, via)
+                    d = np.minimum(d, (reach[:, None] + to_wanted[:, t_cols[i][rows[ok]]]).min(axis=0))
                 o[rows[ok]] = d
     for o, tg in zip(out, targets):
         o[(tg == sources)] = 0.0  # exact zero where the answer is the vertex itself

@@ -32,8 +32,8 @@ from .results import Descriptors
 from .signatures import heat_kernel_signature, wave_kernel_signature
 from .tree import DecompositionTree
 
-__all__ = ["AREA_RATIO_SOURCES", "LOCAL_BAND", "LOCAL_BAND_RATIO", "has_boundary", "area_ratio", "rescaled_descriptors", "in_target_units",
-           "local_band"]
+__all__ = ["AREA_RATIO_SOURCES", "LOCAL_BAND", "LOCAL_BAND_RATIO", "has_boundary", "area_ratio",
+           "rescaled_descriptors", "in_target_units", "local_band"]
 
 log = logging.getLogger(__name__)
 
@@ -55,8 +55,8 @@ session")."""
 LOCAL_BAND_RATIO = 0.65
 """The second way is tried only on a part keeping at most this share of the target's area
 (``[partial] local_band_ratio``): on parts with 10-25% removed the local band's larger
-consistent sets were the worse answers more often than not (docs/calibration.md, "Thirteenth
-session")."""
+consistent sets were the worse answers on average (16 parts keeping 0.65-0.80 of the area:
+dense 0.0125 -> 0.0591 had they been let through; docs/calibration.md, "Thirteenth session")."""
 
 
 def has_boundary(mesh: Mesh) -> bool:
