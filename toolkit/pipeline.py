@@ -481,21 +481,20 @@ class Pipeline:
             la, lb = local_band(a.point_descriptors, share), local_band(b.point_descriptors, share)
             if la is not None and lb is not None:
                 tries.append((dataclasses.replace(a, point_descriptors=la), dataclasses.replace(b, point_descriptors=lb)))
-        best: Any = None
-        seconds, counts = 0.0, []
-        for n, (sa, sb) in enumerate(tries):
+        answers = []
+        for sa, sb in tries:
             with _timed(timings, "matching"):
                 found = matcher.match(sa, sb, self._plugins["solver"])
-            seconds += found.solver_seconds
             kept: tuple[Correspondences, np.ndarray, tuple[str, ...] | None] = (
                 found.pairs, np.setdiff1d(np.arange(len(sa.keypoints)), found.pairs.source), None)
             if partial:  # issue 15: consistent matches only (hiercorr.partial)
                 with _timed(timings, "partial"):
                     kept = self._partial(sa, sb, found.pairs)
-            counts.append(len(kept[0]))
-            if best is None or counts[-1] > len(best[3][0]):
-                best = (sa, sb, found, kept, n)
-        sa, sb, found, kept, n = best
+            answers.append((sa, sb, found, kept))
+        counts = [len(kept[0]) for _, _, _, kept in answers]
+        n = counts.index(max(counts))  # the first on a tie
+        seconds = sum(found.solver_seconds for _, _, found, _ in answers)
+        sa, sb, found, kept = answers[n]
         if len(tries) > 1:
             log.info("partial: %d consistent pairs with the whole point descriptor, %d with its local band; "
                      "kept the %s", counts[0], counts[1], "local band" if n else "whole descriptor")
