@@ -45,11 +45,11 @@ log = logging.getLogger(__name__)
 
 
 def _area_ratio(source: "PreparedShape", target: "PreparedShape", given: float) -> float:
-    """``given`` if positive, else ``(scale_a / scale_b)^2`` (the areas in the user's units),
-    clipped to 1: the area ratio both partial refiners use."""
+    """``given`` if positive, else the ratio of the shapes' noise-robust areas in the user's units
+    (``PreparedShape.comparable_scale``), clipped to 1: the area ratio both partial refiners use."""
     if given > 0:
         return float(given)
-    return float(min((source.scale / target.scale) ** 2, 1.0))
+    return float(min((source.comparable_scale / target.comparable_scale) ** 2, 1.0))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -78,8 +78,8 @@ class PartialFunctionalMapRefiner(SpectralRefinerParameters):
         Final extraction: target vertices near the ``n_cells`` samples nearest the best sample.
     area_ratio : float
         ``area_source / area_target``; 0 takes it from the shapes' areas in the user's units
-        (``PreparedShape.scale``: both meshes in one unit, as partial functional maps assume),
-        clipped to 1.
+        (``PreparedShape.comparable_scale``: both meshes in one unit, as partial functional maps
+        assume; noise does not inflate it), clipped to 1.
     slant : bool
         Source basis ``area_ratio`` times the target's (True, the slope of Rodola et al.'s
         slanted map) or as large (False, measured better on 3 of 4 wolf pairs and on the cut

@@ -67,6 +67,7 @@ def test_unknown_core_setting_lists_valid(registry):
 @pytest.mark.parametrize("section, values, message", [
     ("preprocess", {"target_vertices": -5}, "'target_vertices' parameter of \\[preprocess\\] must be an int"),
     ("preprocess", {"clean": "yes"}, "must be a bool"),
+    ("preprocess", {"area_smoothing": -1}, "'area_smoothing' parameter of \\[preprocess\\] must be an int"),
     ("spectrum", {"n_eigenpairs": 1.5}, "n_eigenpairs"),
     ("density", {"cutoff": -1.0}, "cutoff"),
     ("tree", {"leaf_area": 1.5}, "leaf_area"),

@@ -166,3 +166,49 @@ def test_cli_json_lists_unmatched_keypoints(tmp_path) -> None:
     out2 = tmp_path / "r2.json"   # the default ("auto") on two whole shapes: the mode does not run
     assert main(["match", str(files["source"]), str(files["target"]), "--config", str(cfg), "-o", str(out2), "-q"]) == 0
     assert json.loads(out2.read_text())["partial"] is False
+
+
+def _mirror_scene(m: int = 12, seed: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """2m generic points in the plane, symmetric about x = 0: their distances, the triple
+    orientation table (the sign of each triangle's signed area) and the mirror map."""
+    rng = np.random.default_rng(seed)
+    left = np.column_stack([-rng.uniform(0.2, 1.0, m), rng.uniform(-1.0, 1.0, m)])
+    pts = np.concatenate([left, left * [-1.0, 1.0]])
+    mirror = np.r_[np.arange(m, 2 * m), np.arange(m)]
+    e1 = pts[None, :, None, :] - pts[:, None, None, :]
+    e2 = pts[None, None, :, :] - pts[:, None, None, :]
+    table = np.sign(e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0])
+    return cdist(pts, pts), table, mirror
+
+
+def test_the_filter_passes_over_a_mirrored_core() -> None:
+    """Distances cannot tell a left/right swap from the truth; orientation can. A pool where the
+    mirror image is the larger consistent set: blind, the filter keeps the mirror; with the
+    triple tables it passes it over and keeps (and grows) the direct core."""
+    d, table, mirror = _mirror_scene()
+    n = d.shape[0]
+    pool = np.concatenate([np.column_stack([np.arange(n), mirror]),                 # the mirror image, all of it
+                           np.column_stack([np.arange(n - 4), np.arange(n - 4)])])   # the truth, most of it
+    args = dict(sharpness=3.0, tolerance=0.03)
+    blind = filter_matches(pool, d, d, **args)
+    assert sorted(map(tuple, blind.pairs)) == sorted(zip(range(n), mirror))
+    seen = filter_matches(pool, d, d, triples=(table, table), **args)
+    assert sorted(map(tuple, seen.pairs)) == [(i, i) for i in range(n)]
+    only_mirror = filter_matches(pool[:n], d, d, triples=(table, table), **args)  # nothing else to find
+    assert sorted(map(tuple, only_mirror.pairs)) == sorted(zip(range(n), mirror))
+
+
+def test_orientation_setting_reaches_the_filter(monkeypatch: pytest.MonkeyPatch) -> None:
+    import hiercorr.partial as partial
+
+    seen: list[object] = []
+    real = partial.filter_matches
+    monkeypatch.setattr(partial, "filter_matches", lambda *a, **k: seen.append(k["triples"]) or real(*a, **k))
+    sphere = icosphere(3)
+    for on in (True, False):
+        pipe = Pipeline({"keypoints": {"n_points": 30}, "solver": {"use": "lap"}, "refine": {"use": "none"},
+                         "partial": {"enabled": True, "orientation": on}})
+        pipe.match(sphere, sphere)
+    assert seen[0] is not None and len(seen[0]) == 2 and seen[1] is None
+    with pytest.raises(ConfigError):
+        Pipeline({"partial": {"orientation": "yes"}})

@@ -188,7 +188,9 @@ def test_round_trip_landmarks_spread_where_the_map_comes_home(cut_pair: tuple) -
 def test_grown_landmarks_do_not_hurt_the_cut(prepared: tuple, cut_pair: tuple) -> None:
     part, whole, truth, sym = cut_pair
     a, b = prepared
-    kp = Pipeline({**CFG, "partial": {"enabled": True}}).match(a, b).keypoint_pairs   # the filter's pairs
+    # the filter's pairs, blind to orientation: on this symmetric figure a mirror image, which
+    # the error below forgives (the orientation-aware filter's direct answer has one gross pair)
+    kp = Pipeline({**CFG, "partial": {"enabled": True, "orientation": False}}).match(a, b).keypoint_pairs
     pairs = KeypointMatches(pairs=Correspondences(kp[:, 0], kp[:, 1], np.zeros(len(kp), np.int64), np.zeros(len(kp))))
     errs = []
     for rounds in (0, 1):
@@ -288,3 +290,39 @@ def test_local_band_keeps_the_most_local_scales() -> None:
     for bad in (0.0, 1.5, float("nan")):
         with pytest.raises(PartialMatchingError):
             local_band(Descriptors(values, "wks", np.arange(6.0)), bad)
+
+
+def test_smoothed_area_is_not_inflated_by_noise(cut_pair: tuple) -> None:
+    """Noise along the normals adds area; a few Taubin steps take it away again, while a
+    noise-free mesh keeps its area (within the filter's small shrinkage)."""
+    from hiercorr.bench.perturb import perturb
+    from hiercorr.preprocess import smoothed_area
+
+    part = cut_pair[0]
+    noisy = perturb(part, "noise", 3, seed=2).mesh   # 0.3 mean edge lengths along the normals
+    assert noisy.area > 1.04 * part.area
+    assert smoothed_area(noisy) == pytest.approx(part.area, rel=0.02)
+    assert smoothed_area(part) == pytest.approx(part.area, rel=0.02)
+    assert smoothed_area(noisy, 0) == noisy.area
+    before = noisy.vertices.copy()
+    smoothed_area(noisy, 3)
+    np.testing.assert_array_equal(noisy.vertices, before)    # the input is not modified
+    with pytest.raises(ConfigError):
+        smoothed_area(part, -1)
+
+
+def test_a_noisy_part_keeps_the_area_ratio_of_the_clean_part(prepared: tuple, cut_pair: tuple) -> None:
+    """The partial mode compares noise-robust areas ([preprocess] area_smoothing): a scan's
+    noise does not make a part look larger than it is; ``area_smoothing = 0`` compares the raw
+    areas, as before the fourteenth session."""
+    from hiercorr.bench.perturb import perturb
+
+    a, b = prepared
+    noisy = perturb(cut_pair[0], "noise", 2, seed=2).mesh   # SHREC'10 strength 2: +16% of area here
+    clean_ratio = area_ratio(a, b, "units")
+    robust = area_ratio(Pipeline(CFG).prepare(noisy), b, "units")
+    assert robust == pytest.approx(clean_ratio, rel=0.02)
+    raw = Pipeline({**CFG, "preprocess": {"area_smoothing": 0}})
+    raw_ratio = area_ratio(raw.prepare(noisy), raw.prepare(cut_pair[1]), "units")
+    assert raw_ratio > 1.04 * clean_ratio
+    assert raw.prepare(noisy).comparable_scale == raw.prepare(noisy).scale

@@ -66,6 +66,7 @@ def test_save_load_round_trip(prepared, pipe, tmp_path):
     assert np.allclose(again.point_descriptors.values, prepared.point_descriptors.values)
     assert again.tree.summary() == prepared.tree.summary()
     assert again.spectrum.k == again.descriptor_spectrum.k == 40 and again.refine_eigenpairs == 50
+    assert again.area_scale == prepared.area_scale > 0 and again.comparable_scale == prepared.area_scale
     assert pipe.prepare(path).config_digest == prepared.config_digest
 
 

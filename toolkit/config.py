@@ -29,6 +29,7 @@ from typing import Any
 from .errors import ConfigError
 from .params import check_bool, check_float, check_int
 from .partial import PARTIAL_DEFAULTS
+from .preprocess import AREA_SMOOTHING
 from .registry import Registry
 
 __all__ = [
@@ -71,7 +72,8 @@ its budget; ``geodesics = "fast_marching"`` restores the paper's choice. ``refin
 ``refine = "none"`` is the paper's sparse output only)."""
 
 CORE_DEFAULTS: dict[str, dict[str, Any]] = {
-    "preprocess": {"target_vertices": 10000, "clean": True, "largest_component": True, "spike_ratio": 3.0},
+    "preprocess": {"target_vertices": 10000, "clean": True, "largest_component": True, "spike_ratio": 3.0,
+                   "area_smoothing": AREA_SMOOTHING},
     "spectrum": {"n_eigenpairs": 100, "refine_eigenpairs": 160},
     "density": {"enabled": True, "cutoff": "auto"},
     "tree": {"leaf_area": 0.1, "max_depth": 8},
@@ -142,6 +144,7 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_bool(owner, "clean", out["clean"])
         check_bool(owner, "largest_component", out["largest_component"])
         check_float(owner, "spike_ratio", out["spike_ratio"], low=0.0)
+        check_int(owner, "area_smoothing", out["area_smoothing"], low=0)
     elif section == "spectrum":
         check_int(owner, "n_eigenpairs", out["n_eigenpairs"], low=2)
         check_int(owner, "refine_eigenpairs", out["refine_eigenpairs"], low=0)
@@ -166,6 +169,7 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_int(owner, "descriptor_candidates", out["descriptor_candidates"], low=0)
         check_int(owner, "grow_candidates", out["grow_candidates"], low=0)
         check_int(owner, "n_cores", out["n_cores"], low=1)
+        check_bool(owner, "orientation", out["orientation"])
         check_float(owner, "border_radius", out["border_radius"], low=0.0)
         check_float(owner, "min_trust", out["min_trust"], low=0.0, high=1.0)
         check_bool(owner, "rescale_descriptors", out["rescale_descriptors"])

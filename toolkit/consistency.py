@@ -40,7 +40,7 @@ from .errors import SolverError
 from .orientation import triple_table
 
 __all__ = ["ConsistencyParams", "Tables", "CHOICES", "DENSE_EIGEN_BELOW", "leading_eigenvector", "consistent_seeds", "pair_consensus",
-           "trusted_mask", "rematch_costs", "refine_pairs", "triple_tables"]
+           "orientation_agreement", "trusted_mask", "rematch_costs", "refine_pairs", "triple_tables"]
 
 log = logging.getLogger(__name__)
 
@@ -301,8 +301,22 @@ def _greedy(cand_s: NDArray[np.int64], cand_t: NDArray[np.int64], vec: NDArray[n
     return np.asarray(chosen, dtype=np.int64)
 
 
-def _orientation_agreement(tab: Tables, s: NDArray[np.int64], t: NDArray[np.int64]) -> float:
-    """Mean of T_s * T_t over all triples of the pairs: > 0 direct, < 0 a mirror image."""
+def orientation_agreement(tab: Tables, s: NDArray[np.int64], t: NDArray[np.int64]) -> float:
+    """Mean of ``T_s * T_t`` over all triples of the pairs ``(s[i], t[i])``: > 0 direct, < 0 a
+    mirror image (every triple's orientation flipped); 0 for fewer than 3 pairs.
+
+    Parameters
+    ----------
+    tab : Tables
+        The two shapes' triple tables (:func:`triple_tables`).
+    s, t : (m,) int64
+        Source and target keypoints of the pairs.
+
+    Returns
+    -------
+    float
+        In [-1, 1].
+    """
     if s.size < 3:
         return 0.0
     if _compiled():  # the same products in the same order
@@ -397,7 +411,7 @@ def consistent_seeds(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None
             break
         vec = np.abs(leading_eigenvector(compat[np.ix_(idx, idx)]))  # the Perron vector has one sign
         pick = idx[_greedy(cs[idx], ct[idx], vec, dist_ok[np.ix_(idx, idx)], tab, max_orientation)]
-        if tab is None or _orientation_agreement(tab, cs[pick], ct[pick]) >= 0:
+        if tab is None or orientation_agreement(tab, cs[pick], ct[pick]) >= 0:
             return cs[pick], ct[pick]
         log.debug("seed set of %d pairs is a mirror image; searching again without it", pick.size)
         active[pick] = False
@@ -586,7 +600,7 @@ def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | N
     trust = trusted_mask(geo, ori, params)
     if trust.sum() < 3:
         return None
-    if tab is not None and _orientation_agreement(tab, seed_s[trust], seed_t[trust]) < 0:
+    if tab is not None and orientation_agreement(tab, seed_s[trust], seed_t[trust]) < 0:
         return None  # a mirror image as a whole: consistent in geodesics, flipped in orientation
     score = _margins(geo[trust], ori[trust], params)
     # the matcher's trusted pairs first (in their order), then the seeds it did not find

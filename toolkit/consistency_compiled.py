@@ -14,7 +14,7 @@ answers do not depend on whether numba is there: :mod:`hiercorr.consistency` cal
   instead of ``np.quantile``'s partition along a strided axis); each triple's distortion is read
   once and given to its three pairs, which the tables' exact antisymmetry makes the same numbers
   (eighth session: a third of the reads);
-* :func:`agreement_products` is ``_orientation_agreement``'s ``T_s T_t`` over the triples
+* :func:`agreement_products` is :func:`hiercorr.consistency.orientation_agreement`'s ``T_s T_t`` over the triples
   ``i < j < k`` in lexicographic order (numpy takes their mean, so the sum's order is numpy's);
 * :func:`cyclic_mean` is :func:`hiercorr.orientation.triple_table`'s mean of the three views,
   ``(o[x, y, z] + o[y, z, x] + o[z, x, y]) / 3`` summed left to right as numpy does, at

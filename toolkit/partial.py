@@ -48,6 +48,7 @@ __all__ = [
     "filter_matches",
     "filter_prepared",
     "PARTIAL_DEFAULTS",
+    "orientation_inliers",
     "ROBUST_PRESET",
 ]
 
@@ -278,6 +279,59 @@ def grow_from_core(core: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b:
     return np.array(out, dtype=np.int64).reshape(-1, 2), best
 
 
+MIRROR_RETRIES = 3
+"""Cores :func:`filter_matches` plays again after finding a mirror image, before it settles for
+the largest mirrored one."""
+
+
+def _mirrored(triples: tuple[NDArray[np.float64], NDArray[np.float64]], pairs: NDArray[np.int64]) -> bool:
+    """True when ``pairs`` flip the orientation of their triples on the whole (a mirror image)."""
+    from .consistency import orientation_agreement
+
+    return orientation_agreement(triples, pairs[:, 0], pairs[:, 1]) < 0
+
+
+def orientation_inliers(triples: tuple[NDArray[np.float64], NDArray[np.float64]],
+                        pairs: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """The pairs that keep the surface's orientation with the others: a mixed answer (a limb or
+    a side matched to its mirror image, the rest directly) loses its swapped pairs.
+
+    A pair's support is the mean of ``T_s T_t`` over the triples it forms with two other pairs
+    (:func:`hiercorr.consistency.orientation_agreement` restricted to its triples); while the
+    lowest support is negative, that pair goes and the others' supports are updated. At least 3
+    pairs stay.
+
+    Parameters
+    ----------
+    triples : (T_a, T_b)
+        The two shapes' triple orientation tables (``PreparedShape.triples``), antisymmetric.
+    pairs : (m, 2) int64
+        One-to-one pairs (source keypoint, target keypoint).
+
+    Returns
+    -------
+    (m,) bool
+        The pairs kept.
+    """
+    s, t = pairs[:, 0], pairs[:, 1]
+    m = len(s)
+    keep = np.ones(m, dtype=bool)
+    if m < 4:
+        return keep
+    prod = triples[0][np.ix_(s, s, s)] * triples[1][np.ix_(t, t, t)]  # (m, m, m), symmetric in its last two
+    total = prod.sum(axis=(1, 2))
+    alive = m
+    while alive > 3:
+        support = np.where(keep, total, np.inf) / ((alive - 1) * (alive - 2))
+        worst = int(np.argmin(support))
+        if support[worst] >= 0:
+            break
+        keep[worst] = False
+        alive -= 1
+        total -= 2.0 * (prod[:, worst, :] * keep).sum(axis=1)  # its triples leave every sum
+    return keep
+
+
 def _one_to_one(pairs: NDArray[np.int64]) -> NDArray[np.int64]:
     """The pairs with no source or target keypoint repeated (first occurrence kept)."""
     _, first_a = np.unique(pairs[:, 0], return_index=True)
@@ -290,7 +344,8 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
                    sharpness: float, tolerance: float, grow: bool = True,
                    trust: NDArray[np.float64] | None = None, min_trust: float = 0.5,
                    candidates: NDArray[np.bool_] | None = None,
-                   extra: NDArray[np.int64] | None = None, n_cores: int = 1) -> PartialMatch:
+                   extra: NDArray[np.int64] | None = None, n_cores: int = 1,
+                   triples: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None) -> PartialMatch:
     """Keep the consistent matches, find more from them, report the rest as unmatched.
 
     Parameters
@@ -319,6 +374,14 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
         Rival cores tried, each a game on the candidates earlier cores left; the one that
         (grown) matches the most keypoints is kept (a wrong but self-consistent core, e.g.
         on a shape with self-similar limbs, explains fewer keypoints than the right one).
+    triples : (T_a, T_b), optional
+        The two shapes' triple orientation tables (``PreparedShape.triples``). When given, a
+        core whose grown pairs are a mirror image (:func:`hiercorr.consistency.orientation_agreement`
+        below 0: distances and descriptors cannot tell a left/right swap, orientation can) is
+        passed over and another core played on the candidates it left, up to
+        :data:`MIRROR_RETRIES` times besides the ``n_cores``; a mirrored core is kept only when
+        no other was found; from a core that is not, and again after growing, the pairs that
+        swap the orientation against the rest are dropped (:func:`orientation_inliers`).
 
     Returns
     -------
@@ -332,19 +395,39 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
         allowed = np.ones((ka, dist_b.shape[0]), dtype=bool) if allowed is None else allowed.copy()
         allowed[trust < min_trust] = False
     best: tuple[int, NDArray[np.int64], NDArray[np.int64], float] | None = None
+    mirrored: tuple[int, NDArray[np.int64], NDArray[np.int64], float] | None = None
     free = np.ones(len(pool), dtype=bool)
-    for _ in range(max(1, n_cores)):  # rival cores: the one that explains most keypoints wins
+    direct = retries = 0
+    while direct < max(1, n_cores):  # rival cores: the one that explains most keypoints wins
         if free.sum() < 3:
             break
         keep_f, sc = consistent_core(pool[free], dist_a, dist_b, sharpness=sharpness, trust=trust)
         idx = np.flatnonzero(free)[keep_f]
         free[idx] = False
         c = _one_to_one(pool[idx])
+        flipped = triples is not None and len(c) >= 3 and _mirrored(triples, c)
+        if triples is not None and not flipped:  # a mixed core: its swapped pairs out before growing
+            c = c[orientation_inliers(triples, c)]
         add = np.zeros((0, 2), dtype=np.int64)
         if grow and len(c) >= 3:
             add, _ = grow_from_core(c, dist_a, dist_b, scale=sc, tolerance=tolerance, candidates=allowed)
-        if best is None or len(c) + len(add) > best[0]:
-            best = (len(c) + len(add), c, add, sc)
+        if triples is not None and not flipped and len(add):
+            keep = orientation_inliers(triples, np.concatenate([c, add]))
+            c, add = c[keep[:len(c)]], add[keep[len(c):]]
+        found = (len(c) + len(add), c, add, sc)
+        if flipped:
+            log.info("partial matching: a core of %d pairs is a mirror image; passed over", found[0])
+            if mirrored is None or found[0] > mirrored[0]:
+                mirrored = found
+            retries += 1
+            if retries > MIRROR_RETRIES:
+                break
+            continue
+        direct += 1
+        if best is None or found[0] > best[0]:
+            best = found
+    if best is None:
+        best = mirrored
     if best is None:  # fewer than 3 candidates: nothing to test them against
         best = (len(pool), _one_to_one(pool), np.zeros((0, 2), dtype=np.int64), 1.0)
     _, core, added, scale = best
@@ -373,7 +456,7 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
 PARTIAL_DEFAULTS: dict[str, object] = {
     "enabled": "auto", "auto_area_ratio": AUTO_AREA_RATIO, "auto_cut_ratio": AUTO_CUT_RATIO,
     "auto_rim_share": AUTO_RIM_SHARE, "auto_boundary": AUTO_BOUNDARY, "sharpness": 3.0, "tolerance": 0.03, "grow": True,
-    "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "border_radius": 0.05, "min_trust": 0.5,
+    "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "orientation": True, "border_radius": 0.05, "min_trust": 0.5,
     "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic", "weld_cut": True,
     "glued_refiner": "fmap", "glued_whole_ratio": GLUED_WHOLE_RATIO, "glued_snap_radius": 0.0,
     "swap": True, "part_matcher": "flat", "local_band": LOCAL_BAND,
@@ -392,7 +475,10 @@ median disagreement with the anchors (a fraction of the median keypoint distance
 ``descriptor_candidates``, each source keypoint's nearest targets by point descriptor that the
 core game may choose from besides the matcher's pairs (0: the matcher's pairs only);
 ``grow_candidates``, the nearest targets by point descriptor that growing may pick from (0: any
-target); ``n_cores``, rival cores tried (:func:`filter_matches`);
+target); ``n_cores``, rival cores tried (:func:`filter_matches`); ``orientation``, a core
+that is a mirror image of the truth (its triples' orientations flipped) is passed over for
+another (false: the thirteenth session's filter, blind to reflections; docs/calibration.md,
+"Fourteenth session");
 ``border_radius``, the distance to a hole or boundary (unit-area units) at which a keypoint's
 trust reaches 0.63; ``min_trust``, below which a keypoint is not matched by growing;
 ``area_ratio``, how the share of the target's area kept by the source is found before matching
@@ -426,6 +512,12 @@ docs/paper-reading.md, "Issue 15, partial shapes (fourth session)", has the meas
 ROBUST_PRESET: dict[str, dict[str, object]] = {"partial": {"enabled": True}}
 """What ``hiercorr match --partial`` (alias ``--topology-robust``) and the ``robust`` bench
 method apply over the user's configuration."""
+
+
+def _tables(a: object, b: object) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Both prepared shapes' triple tables, or None when either lacks orientation frames."""
+    ta, tb = getattr(a, "triples", None), getattr(b, "triples", None)
+    return None if ta is None or tb is None else (ta, tb)
 
 
 def filter_prepared(source: object, target: object, pairs: NDArray[np.int64],
@@ -472,4 +564,5 @@ def filter_prepared(source: object, target: object, pairs: NDArray[np.int64],
                           grow=bool(settings["grow"]), trust=trust,
                           min_trust=float(settings["min_trust"]),  # type: ignore[arg-type]
                           extra=extra, candidates=candidates,
-                          n_cores=int(settings["n_cores"]))  # type: ignore[call-overload]
+                          n_cores=int(settings["n_cores"]),  # type: ignore[call-overload]
+                          triples=_tables(a, b) if settings["orientation"] else None)

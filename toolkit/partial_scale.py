@@ -39,7 +39,8 @@ log = logging.getLogger(__name__)
 
 AREA_RATIO_SOURCES: tuple[str, ...] = ("units", "units_always", "none")
 """How the share of the target's area kept by the source is found: ``units``, from the two
-shapes' areas in the user's units (``PreparedShape.scale``), which assumes both meshes are in
+shapes' areas in the user's units (``PreparedShape.comparable_scale``: smoothed first, so that a
+scan's noise does not make a part look larger; ``[preprocess] area_smoothing``), which assumes both meshes are in
 one unit, as partial functional maps do (Rodola et al. 2017), applied only when the source's
 working mesh has a boundary (a cut, a view, a hole: a closed source is taken as whole, so that
 closed shapes in other units, or glued contacts, are not rescaled); ``units_always``, the same
@@ -91,7 +92,7 @@ def area_ratio(source: PreparedShape, target: PreparedShape, how: str) -> float:
     if how == "units" and not has_boundary(source.mesh):
         log.info("partial: the source is closed; taken as a whole shape (area ratio 1)")
         return 1.0
-    f = (source.scale / target.scale) ** 2
+    f = (source.comparable_scale / target.comparable_scale) ** 2
     if f > 1.0:
         log.info("partial: the source is larger than the target (area ratio %.3f); no rescaling", f)
     return float(min(f, 1.0))

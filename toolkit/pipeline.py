@@ -233,7 +233,7 @@ class Pipeline:
     def _prepare_mesh(self, original: Mesh) -> PreparedShape:
         from .decomposition import build_tree
         from .density import density_cutoff, density_filter, keypoint_density
-        from .preprocess import clean_mesh, largest_component, simplify_mesh
+        from .preprocess import clean_mesh, largest_component, simplify_mesh, smoothed_area
         from .refine_basis import RefineBasis
         from .repair import make_manifold
         from .spectral import cotangent_laplacian, eigenpairs
@@ -268,6 +268,9 @@ class Pipeline:
         # scale to unit area before decimation, so that simplification (whose tolerances are
         # absolute) sees the same input whatever the units of the file
         scale = float(np.sqrt(work.area))
+        with _timed(timings, "area"):  # the area the partial mode compares, which noise does not inflate
+            smoothing = int(cfg["preprocess"]["area_smoothing"])
+            area_scale = float(np.sqrt(smoothed_area(work, smoothing))) if smoothing else 0.0
         work = _unit_area(work)
         with _timed(timings, "simplify"):
             target = cfg["preprocess"]["target_vertices"]
@@ -343,7 +346,8 @@ class Pipeline:
                 "at the root, so the whole shape is matched as one leaf (one flat IQP)"
             )
         return PreparedShape(
-            original=original, mesh=work, to_original=to_original, scale=scale, spectrum=spectrum,
+            original=original, mesh=work, to_original=to_original, scale=scale, area_scale=area_scale,
+            spectrum=spectrum,
             keypoints=keypoints, geodesics=geodesics, region_descriptors=region, point_descriptors=point,
             tree=tree, n_detected=n_detected, config_digest=self.prepare_digest, version=__version__,
             warnings=tuple(warnings), timings=timings, directions=directions, normals=normals,

@@ -50,6 +50,10 @@ class PreparedShape:
     scale : float
         sqrt(area) of the working mesh before scaling: multiply normalised distances by it to
         get the user's units.
+    area_scale : float
+        sqrt of the same mesh's noise-robust area (:func:`hiercorr.preprocess.smoothed_area`,
+        ``[preprocess] area_smoothing``), which the partial mode compares between two shapes;
+        0 (a shape made without it) means :attr:`scale`. See :attr:`comparable_scale`.
     spectrum : Spectrum
         Laplace-Beltrami eigenpairs of the working mesh, as prepared (``[spectrum]
         n_eigenpairs``): the descriptors' and spectral distances'. The refiners' larger basis is
@@ -111,9 +115,13 @@ class PreparedShape:
     n_descriptor_eigenpairs: int = 0
     refine_eigenpairs: int = 0
     basis: RefineBasis = field(default_factory=RefineBasis, repr=False)
+    area_scale: float = 0.0
 
     def __post_init__(self) -> None:
         set_frozen(self, "refine_eigenpairs", int(self.refine_eigenpairs))
+        set_frozen(self, "area_scale", float(self.area_scale))
+        if not (self.area_scale >= 0.0 and np.isfinite(self.area_scale)):
+            raise PreparedShapeError(f"area_scale must be a finite number >= 0, got {self.area_scale!r}")
         set_frozen(self, "to_original", readonly(self.to_original, np.int64))
         set_frozen(self, "geodesics", readonly(self.geodesics, np.float64))
         set_frozen(self, "warnings", tuple(self.warnings))
@@ -153,6 +161,12 @@ class PreparedShape:
             If the extra eigenpairs cannot be computed.
         """
         return self.basis.get(self)
+
+    @property
+    def comparable_scale(self) -> float:
+        """sqrt(area) in the user's units for comparing two shapes' sizes: :attr:`area_scale`
+        when set, else :attr:`scale`."""
+        return self.area_scale if self.area_scale > 0 else self.scale
 
     @property
     def has_orientation(self) -> bool:
@@ -206,7 +220,7 @@ class PreparedShape:
 
         meta = {
             "format": FORMAT_VERSION, "version": self.version, "config_digest": self.config_digest,
-            "scale": self.scale, "n_detected": self.n_detected, "warnings": list(self.warnings),
+            "scale": self.scale, "area_scale": self.area_scale, "n_detected": self.n_detected, "warnings": list(self.warnings),
             "timings": dict(self.timings), "tree": self.tree.to_dict(),
             "n_descriptor_eigenpairs": self.n_descriptor_eigenpairs,
             "refine_eigenpairs": self.refine_eigenpairs,
@@ -289,6 +303,7 @@ class PreparedShape:
                 original=Mesh(data["original_vertices"], data["original_faces"]),
                 mesh=Mesh(data["mesh_vertices"], data["mesh_faces"]),
                 to_original=data["to_original"], scale=float(meta["scale"]),
+                area_scale=float(meta.get("area_scale", 0.0)),
                 spectrum=spectrum,
                 keypoints=Keypoints(data["kp_indices"], data["kp_responses"]),
                 geodesics=data["geodesics"],

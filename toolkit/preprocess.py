@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
@@ -23,9 +24,11 @@ from .params import check_int
 __all__ = [
     "SIMPLIFY_TOLERANCE",
     "VertexMap",
+    "AREA_SMOOTHING",
     "clean_mesh",
     "largest_component",
     "simplify_mesh",
+    "smoothed_area",
 ]
 
 log = logging.getLogger(__name__)
@@ -335,3 +338,65 @@ def simplify_mesh(mesh: Mesh, target_vertices: int) -> VertexMap:
     log.info("simplify_mesh: %d -> %d vertices (target %d)", mesh.n_vertices,
              out_mesh.n_vertices, target)
     return result
+
+
+# ---------------------------------------------------------------------------------------------
+# a noise-robust area
+# ---------------------------------------------------------------------------------------------
+AREA_SMOOTHING = 10
+"""Taubin smoothing steps before :func:`smoothed_area` measures (``[preprocess]
+area_smoothing``). Noise roughens a surface and so adds area: Gaussian noise of 0.2 mean edge
+lengths along the normals (SHREC'10 strength 2) adds 6-12% to a TOSCA part's area. After 10
+steps the area ratio of a noisy part to its whole is within 0.7% of the noise-free part's on the
+parts it was chosen on (cat, horse, gorilla), within 0.9% on the held-out ones (wolf, centaur,
+dog), and a noise-free part's within 0.35% of its raw ratio (docs/calibration.md, "Fourteenth
+session")."""
+
+TAUBIN_LAMBDA, TAUBIN_MU = 0.5, -0.53
+"""Taubin's (1995) lambda|mu pair: a smoothing step and an inflating one, so that vertex-scale
+roughness goes while a smooth surface keeps its size."""
+
+
+def smoothed_area(mesh: Mesh, iterations: int = AREA_SMOOTHING) -> float:
+    """Surface area of ``mesh`` after ``iterations`` Taubin smoothing steps with its boundary
+    held fixed: an area that noise does not inflate.
+
+    Each step moves every interior vertex by ``lambda`` and then ``mu`` times the offset of its
+    neighbours' mean (uniform weights, :data:`TAUBIN_LAMBDA`, :data:`TAUBIN_MU`); boundary
+    vertices stay, so that a part's rim does not creep inwards (Open3D's filter, which moves
+    them, shrank noise-free TOSCA parts by up to 2.8% at 5 steps against 1.4% for whole shapes). The partial
+    mode compares the areas of two shapes to know how much of the whole a part keeps
+    (:func:`hiercorr.partial_scale.area_ratio`); a noisy part would otherwise seem larger than it is.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Not modified.
+    iterations : int
+        Smoothing steps, >= 0 (0: the mesh's own area).
+
+    Returns
+    -------
+    float
+        The area, in the mesh's units squared.
+
+    Raises
+    ------
+    ConfigError
+        If ``iterations`` is not an int >= 0.
+    """
+    steps = check_int("smoothed_area", "iterations", iterations, low=0)
+    if steps == 0 or mesh.n_faces == 0:
+        return float(mesh.area)
+    adj = sp.csr_matrix(mesh.adjacency, dtype=np.float64, copy=True)
+    adj.data[:] = 1.0
+    degree = np.asarray(adj.sum(axis=1)).ravel()
+    mean = sp.diags(1.0 / np.maximum(degree, 1.0)) @ adj  # the neighbours' mean
+    moves = degree > 0
+    moves[mesh.edges[mesh.edge_face_counts == 1].ravel()] = False  # the boundary stays
+    free = moves.astype(np.float64)[:, None]
+    v = np.array(mesh.vertices, dtype=np.float64)
+    for _ in range(steps):
+        for step in (TAUBIN_LAMBDA, TAUBIN_MU):
+            v += step * free * (mean @ v - v)
+    return float(Mesh(v, mesh.faces).area)
