@@ -212,3 +212,21 @@ def test_orientation_setting_reaches_the_filter(monkeypatch: pytest.MonkeyPatch)
     assert seen[0] is not None and len(seen[0]) == 2 and seen[1] is None
     with pytest.raises(ConfigError):
         Pipeline({"partial": {"orientation": "yes"}})
+
+
+def test_orientation_inliers_drop_the_pairs_that_flip_their_triples() -> None:
+    """A direct answer but for three pairs whose triples all come out with the opposite
+    orientation (as a keypoint sent to its mirror image sees the others): those three go, and
+    nothing goes from an answer without them."""
+    from hiercorr.partial import orientation_inliers
+
+    _, table, _ = _mirror_scene(m=12, seed=4)
+    n = table.shape[0]
+    bad = np.zeros(n, dtype=bool)
+    bad[[0, 5, 13]] = True
+    flips = np.where(bad[:, None, None] ^ bad[None, :, None] ^ bad[None, None, :], -1.0, 1.0)
+    flipped = table * flips   # an odd number of the three is bad: the triple's orientation flips
+    pairs = np.column_stack([np.arange(n), np.arange(n)])
+    np.testing.assert_array_equal(orientation_inliers((table, flipped), pairs), ~bad)
+    assert orientation_inliers((table, table), pairs).all()            # nothing to drop
+    assert orientation_inliers((table, flipped), pairs[:3]).all()      # fewer than 4: kept

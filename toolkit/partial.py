@@ -283,6 +283,11 @@ MIRROR_RETRIES = 3
 """Cores :func:`filter_matches` plays again after finding a mirror image, before it settles for
 the largest mirrored one."""
 
+MIN_ORIENTATION_PAIRS = 10
+"""The fewest pairs in a core for :func:`filter_matches` to judge its orientation: a thinner core
+(parts with 60% removed by a single view keep 4-9 pairs, mostly wrong either way) is kept as
+the blind filter keeps it (docs/calibration.md, "Fourteenth session")."""
+
 
 def _mirrored(triples: tuple[NDArray[np.float64], NDArray[np.float64]], pairs: NDArray[np.int64]) -> bool:
     """True when ``pairs`` flip the orientation of their triples on the whole (a mirror image)."""
@@ -376,12 +381,13 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
         on a shape with self-similar limbs, explains fewer keypoints than the right one).
     triples : (T_a, T_b), optional
         The two shapes' triple orientation tables (``PreparedShape.triples``). When given, a
-        core whose grown pairs are a mirror image (:func:`hiercorr.consistency.orientation_agreement`
-        below 0: distances and descriptors cannot tell a left/right swap, orientation can) is
-        passed over and another core played on the candidates it left, up to
-        :data:`MIRROR_RETRIES` times besides the ``n_cores``; a mirrored core is kept only when
-        no other was found; from a core that is not, and again after growing, the pairs that
-        swap the orientation against the rest are dropped (:func:`orientation_inliers`).
+        core of at least :data:`MIN_ORIENTATION_PAIRS` pairs that is a mirror image
+        (:func:`hiercorr.consistency.orientation_agreement` below 0: distances and descriptors
+        cannot tell a left/right swap, orientation can) is passed over and another core played
+        on the candidates it left, up to :data:`MIRROR_RETRIES` times besides the ``n_cores``; a
+        mirrored core is kept only when no other was found. From a core that is not, and again
+        after growing, the pairs that swap the orientation against the rest are dropped
+        (:func:`orientation_inliers`).
 
     Returns
     -------
@@ -405,14 +411,15 @@ def filter_matches(pairs: NDArray[np.int64], dist_a: NDArray[np.float64], dist_b
         idx = np.flatnonzero(free)[keep_f]
         free[idx] = False
         c = _one_to_one(pool[idx])
-        flipped = triples is not None and len(c) >= 3 and _mirrored(triples, c)
-        if triples is not None and not flipped:  # a mixed core: its swapped pairs out before growing
-            c = c[orientation_inliers(triples, c)]
+        judge = triples if len(c) >= MIN_ORIENTATION_PAIRS else None  # the tables, where they are read
+        flipped = judge is not None and _mirrored(judge, c)
+        if judge is not None and not flipped:  # a mixed core: its swapped pairs out before growing
+            c = c[orientation_inliers(judge, c)]
         add = np.zeros((0, 2), dtype=np.int64)
         if grow and len(c) >= 3:
             add, _ = grow_from_core(c, dist_a, dist_b, scale=sc, tolerance=tolerance, candidates=allowed)
-        if triples is not None and not flipped and len(add):
-            keep = orientation_inliers(triples, np.concatenate([c, add]))
+        if judge is not None and not flipped and len(add):
+            keep = orientation_inliers(judge, np.concatenate([c, add]))
             c, add = c[keep[:len(c)]], add[keep[len(c):]]
         found = (len(c) + len(add), c, add, sc)
         if flipped:
@@ -477,8 +484,8 @@ core game may choose from besides the matcher's pairs (0: the matcher's pairs on
 ``grow_candidates``, the nearest targets by point descriptor that growing may pick from (0: any
 target); ``n_cores``, rival cores tried (:func:`filter_matches`); ``orientation``, a core
 that is a mirror image of the truth (its triples' orientations flipped) is passed over for
-another (false: the thirteenth session's filter, blind to reflections; docs/calibration.md,
-"Fourteenth session");
+another, and the pairs of a core that flip their own triples are dropped (false: the
+thirteenth session's filter, blind to reflections; docs/benchmarks.md, "Fourteenth session");
 ``border_radius``, the distance to a hole or boundary (unit-area units) at which a keypoint's
 trust reaches 0.63; ``min_trust``, below which a keypoint is not matched by growing;
 ``area_ratio``, how the share of the target's area kept by the source is found before matching
