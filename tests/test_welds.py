@@ -142,3 +142,20 @@ def test_spectral_distances_skip_the_cut_with_a_warning() -> None:
            "geodesics": {"use": "spectral"}, "partial": {"enabled": True}}
     result = Pipeline(cfg).match(glued, null)
     assert any(w.startswith("weld cut skipped") for w in result.warnings)
+
+
+def test_no_orientation_vote_where_welds_were_cut(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The tangent frames follow the glued mesh's geodesics, so the partial filter does not
+    judge orientation on a pair whose welds were cut; without weld cuts it does."""
+    import hiercorr.partial as partial
+
+    seen: list[object] = []
+    real = partial.filter_matches
+    monkeypatch.setattr(partial, "filter_matches", lambda *a, **k: seen.append(k["triples"]) or real(*a, **k))
+    null, glued = _wolf_topology(3)
+    small = {"keypoints": {"n_points": 40}, "preprocess": {"target_vertices": 3000}, "refine": {"use": "none"}}
+    plain = Pipeline(small)
+    a, b = plain.prepare(glued), plain.prepare(null)
+    Pipeline({**small, "partial": {"enabled": True}}).match(a, b)
+    Pipeline({**small, "partial": {"enabled": True, "weld_cut": False}}).match(a, b)
+    assert seen[0] is None and seen[1] is not None

@@ -484,7 +484,8 @@ core game may choose from besides the matcher's pairs (0: the matcher's pairs on
 ``grow_candidates``, the nearest targets by point descriptor that growing may pick from (0: any
 target); ``n_cores``, rival cores tried (:func:`filter_matches`); ``orientation``, a core
 that is a mirror image of the truth (its triples' orientations flipped) is passed over for
-another, and the pairs of a core that flip their own triples are dropped (false: the
+another, and the pairs of a core that flip their own triples are dropped; not on a pair whose
+glued contacts were cut (the tangent frames follow the glued meshes' geodesics) (false: the
 thirteenth session's filter, blind to reflections; docs/benchmarks.md, "Fourteenth session");
 ``border_radius``, the distance to a hole or boundary (unit-area units) at which a keypoint's
 trust reaches 0.63; ``min_trust``, below which a keypoint is not matched by growing;

@@ -430,7 +430,8 @@ class Pipeline:
                 with _timed(timings, "weld_cut"):
                     a, b, weld_warnings, cuts = self._cut_welds(a, b)
             a, ratio = self._in_target_units(a, b)
-        a, b, found, (pairs, unmatched, reasons), band_note = self._matched(a, b, partial, part, ratio, timings)
+        a, b, found, (pairs, unmatched, reasons), band_note = self._matched(a, b, partial, part, ratio, timings,
+                                                                            welded=bool(cuts))
         src = a.keypoint_vertices_original[pairs.source]
         tgt = b.keypoint_vertices_original[pairs.target]
         corr = Correspondences(src, tgt, pairs.level, pairs.cost)
@@ -463,7 +464,7 @@ class Pipeline:
         )
 
     def _matched(self, a: PreparedShape, b: PreparedShape, partial: bool, part: bool, ratio: float,
-                 timings: dict[str, float]
+                 timings: dict[str, float], *, welded: bool = False
                  ) -> tuple[PreparedShape, PreparedShape, Any, tuple[Correspondences, np.ndarray, Any], list[str]]:
         """The matcher's answer, filtered in partial mode: the two shapes it was found on, the
         matcher's result, (pairs, unmatched keypoints, their reasons or None) and a note.
@@ -472,7 +473,9 @@ class Pipeline:
         target's area (``ratio``) is matched twice (``local_band`` > 0): with the whole point
         descriptor and with its most local scales on both shapes
         (:func:`hiercorr.partial_scale.local_band`); the answer with more consistent pairs is
-        kept (the first on a tie). The solver time is the two's sum.
+        kept (the first on a tie). The solver time is the two's sum. ``welded``: handles were cut
+        (glued contacts), so the filter's orientation vote is off (the shapes' tangent frames
+        follow the geodesics of the glued meshes).
         """
         settings = self.config["partial"]
         matcher = self._part_matcher if partial and part and self._part_matcher is not None else \
@@ -493,7 +496,7 @@ class Pipeline:
                 found.pairs, np.setdiff1d(np.arange(len(sa.keypoints)), found.pairs.source), None)
             if partial:  # issue 15: consistent matches only (hiercorr.partial)
                 with _timed(timings, "partial"):
-                    kept = self._partial(sa, sb, found.pairs)
+                    kept = self._partial(sa, sb, found.pairs, orientation=not welded)
             answers.append((sa, sb, found, kept))
         counts = [len(kept[0]) for _, _, _, kept in answers]
         n = counts.index(max(counts))  # the first on a tie
@@ -506,16 +509,18 @@ class Pipeline:
                 "local_band), which gave more consistent pairs than the whole descriptor"] if n == 1 else []
         return sa, sb, dataclasses.replace(found, solver_seconds=seconds), kept, note
 
-    def _partial(self, a: PreparedShape, b: PreparedShape,
-                 pairs: Correspondences) -> tuple[Correspondences, np.ndarray, tuple[str, ...]]:
-        """The matcher's pairs filtered by :func:`hiercorr.partial.filter_prepared`; a pair
-        found again from the anchors gets level -1 and its point-descriptor cost."""
+    def _partial(self, a: PreparedShape, b: PreparedShape, pairs: Correspondences, *,
+                 orientation: bool = True) -> tuple[Correspondences, np.ndarray, tuple[str, ...]]:
+        """The matcher's pairs filtered by :func:`hiercorr.partial.filter_prepared` (its
+        orientation vote as ``[partial] orientation`` says, and off when ``orientation`` is
+        False); a pair found again from the anchors gets level -1 and its point-descriptor cost."""
         from scipy.spatial.distance import cdist
 
         from .partial import filter_prepared
 
         kp = np.column_stack([pairs.source, pairs.target])
-        pm = filter_prepared(a, b, kp, self.config["partial"])
+        settings = self.config["partial"]
+        pm = filter_prepared(a, b, kp, settings if orientation else {**settings, "orientation": False})
         lookup = {(int(s), int(t)): k for k, (s, t) in enumerate(kp)}
         level = np.full(len(pm.pairs), -1, dtype=np.int64)
         cost = np.empty(len(pm.pairs))
