@@ -197,10 +197,10 @@ def test_a_part_is_matched_twice_and_the_more_consistent_answer_kept(prepared: d
     calls: list[int] = []
     real = Pipeline._partial
 
-    def counted(self, sa, sb, pairs, keep_from=None):  # type: ignore[no-untyped-def]  # the filter, seen
+    def counted(self, sa, sb, pairs, keep_from=None, **kw):  # type: ignore[no-untyped-def]  # the filter, seen
         calls.append(sa.point_descriptors.values.shape[1])
         assert sb.point_descriptors.values.shape[1] == calls[-1]   # both shapes on one band
-        out = real(self, sa, sb, pairs)
+        out = real(self, sa, sb, pairs, **kw)
         if keep_from is not None and calls[-1] == keep_from:      # make this hypothesis the poorer one
             c = out[0]
             return Correspondences(c.source[:1], c.target[:1], c.level[:1], c.cost[:1]), out[1], out[2]
@@ -217,12 +217,12 @@ def test_a_part_is_matched_twice_and_the_more_consistent_answer_kept(prepared: d
     band = math.ceil(twice.config["partial"]["local_band"] * width)
     assert 0 < band < width
     calls.clear()
-    monkeypatch.setattr(Pipeline, "_partial", lambda self, sa, sb, p: counted(self, sa, sb, p, keep_from=width))
+    monkeypatch.setattr(Pipeline, "_partial", lambda self, sa, sb, p, **kw: counted(self, sa, sb, p, keep_from=width, **kw))
     local = twice.match(a, b)
     assert calls == [width, band]                             # the whole descriptor first, then the band
     assert any("most local 0.35 of its point descriptor" in w for w in local.warnings)
     assert len(local.keypoint_pairs) > 1                            # the band's own answer, not the cut one
-    monkeypatch.setattr(Pipeline, "_partial", lambda self, sa, sb, p: counted(self, sa, sb, p, keep_from=band))
+    monkeypatch.setattr(Pipeline, "_partial", lambda self, sa, sb, p, **kw: counted(self, sa, sb, p, keep_from=band, **kw))
     kept = twice.match(a, b)                                        # the band poorer: the whole descriptor's answer
     np.testing.assert_array_equal(kept.keypoint_pairs, base.keypoint_pairs)
     np.testing.assert_array_equal(kept.dense, base.dense)
