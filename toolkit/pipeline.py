@@ -269,8 +269,7 @@ class Pipeline:
         # absolute) sees the same input whatever the units of the file
         scale = float(np.sqrt(work.area))
         with _timed(timings, "area"):  # the area the partial mode compares, which noise does not inflate
-            smoothing = int(cfg["preprocess"]["area_smoothing"])
-            area_scale = float(np.sqrt(smoothed_area(work, smoothing))) if smoothing else 0.0
+            area_scale = float(np.sqrt(smoothed_area(work, cfg["preprocess"]["area_smoothing"])))  # 0 steps: raw
         work = _unit_area(work)
         with _timed(timings, "simplify"):
             target = cfg["preprocess"]["target_vertices"]
