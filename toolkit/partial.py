@@ -549,17 +549,16 @@ def filter_prepared(source: object, target: object, pairs: NDArray[np.int64],
     a, b = source, target
     ka, kb = len(a.keypoints), len(b.keypoints)  # type: ignore[attr-defined]
     n_cand = min(int(settings["descriptor_candidates"]), kb)  # type: ignore[call-overload]
-    extra = None
-    if n_cand > 0:
-        cost = cdist(a.point_descriptors.values, b.point_descriptors.values)  # type: ignore[attr-defined]
-        near = np.argsort(cost, axis=1, kind="stable")[:, :n_cand]
-        extra = np.column_stack([np.repeat(np.arange(ka), n_cand), near.ravel()])
     n_grow = min(int(settings["grow_candidates"]), kb)  # type: ignore[call-overload]
-    candidates = None
-    if 0 < n_grow < kb:
-        cost = cdist(a.point_descriptors.values, b.point_descriptors.values)  # type: ignore[attr-defined]
-        candidates = np.zeros((ka, kb), dtype=bool)
-        np.put_along_axis(candidates, np.argsort(cost, axis=1, kind="stable")[:, :n_grow], True, axis=1)
+    extra = candidates = None
+    if n_cand > 0 or 0 < n_grow < kb:  # each source keypoint's targets by point-descriptor distance
+        order = np.argsort(cdist(a.point_descriptors.values, b.point_descriptors.values),  # type: ignore[attr-defined]
+                           axis=1, kind="stable")
+        if n_cand > 0:
+            extra = np.column_stack([np.repeat(np.arange(ka), n_cand), order[:, :n_cand].ravel()])
+        if 0 < n_grow < kb:
+            candidates = np.zeros((ka, kb), dtype=bool)
+            np.put_along_axis(candidates, order[:, :n_grow], True, axis=1)
     trust = None
     radius = float(settings["border_radius"])  # type: ignore[arg-type]
     if radius > 0:
