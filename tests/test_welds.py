@@ -156,6 +156,37 @@ def test_no_orientation_vote_where_welds_were_cut(monkeypatch: pytest.MonkeyPatc
     small = {"keypoints": {"n_points": 40}, "preprocess": {"target_vertices": 3000}, "refine": {"use": "none"}}
     plain = Pipeline(small)
     a, b = plain.prepare(glued), plain.prepare(null)
-    Pipeline({**small, "partial": {"enabled": True}}).match(a, b)
+    # the wolf stays whole when glued, so the filter runs on its welded pair only when asked
+    Pipeline({**small, "partial": {"enabled": True, "glued_whole_filter": True}}).match(a, b)
     Pipeline({**small, "partial": {"enabled": True, "weld_cut": False}}).match(a, b)
     assert seen[0] is None and seen[1] is not None
+
+
+def test_a_glued_whole_pair_keeps_the_matchers_pairs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A glued pair that is still whole is not a part: every keypoint has a counterpart, so the
+    partial filter (made for parts) is skipped and the matcher's own pairs are the answer, unless
+    ``glued_whole_filter`` asks for the filter."""
+    import hiercorr.partial as partial
+
+    calls: list[int] = []
+    real = partial.filter_matches
+    monkeypatch.setattr(partial, "filter_matches", lambda *a, **k: calls.append(1) or real(*a, **k))
+    null, glued = _wolf_topology(3)
+    small = {"keypoints": {"n_points": 40}, "preprocess": {"target_vertices": 3000}, "refine": {"use": "none"}}
+    plain = Pipeline(small)
+    a, b = plain.prepare(glued), plain.prepare(null)
+    pipe = Pipeline({**small, "partial": {"enabled": True}})
+    matcher = pipe.plugin("matching")
+    found: list[np.ndarray] = []
+    real_match = type(matcher).match
+    monkeypatch.setattr(type(matcher), "match",
+                        lambda self, *x, **k: found.append(np.column_stack([(r := real_match(self, *x, **k)).pairs.source,
+                                                                            r.pairs.target])) or r)
+    r = pipe.match(a, b)
+    assert not calls and len(found) == 1
+    assert np.array_equal(r.keypoint_pairs, found[0])
+    assert any("kept unfiltered" in w for w in r.warnings)
+    Pipeline({**small, "partial": {"enabled": True, "glued_whole_filter": True}}).match(a, b)
+    assert len(calls) == 1
+    with pytest.raises(ConfigError, match="glued_whole_filter"):
+        Pipeline({"partial": {"glued_whole_filter": "no"}})

@@ -466,7 +466,7 @@ PARTIAL_DEFAULTS: dict[str, object] = {
     "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "orientation": True, "border_radius": 0.05, "min_trust": 0.5,
     "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic", "weld_cut": True,
     "glued_refiner": "fmap", "glued_whole_ratio": GLUED_WHOLE_RATIO, "glued_snap_radius": 0.0,
-    "swap": True, "part_matcher": "flat", "local_band": LOCAL_BAND,
+    "glued_whole_filter": False, "swap": True, "part_matcher": "flat", "local_band": LOCAL_BAND,
     "local_band_ratio": LOCAL_BAND_RATIO,
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
@@ -503,7 +503,11 @@ shape (it keeps at least ``glued_whole_ratio`` of the target's area) on the mesh
 handles cut, each with its own eigenpairs (:mod:`hiercorr.weld_basis`; ``""``: the eleventh
 session's choice, ``refiner`` when the area ratio is below 1, else ``[refine]`` on the glued mesh);
 ``glued_snap_radius``, that refiner's ``snap_radius`` (seed snapping by WKS, which a cut band's
-new rim changes near the weld; 0: none); ``swap``, with ``enabled = "auto"`` or ``true``, a target
+new rim changes near the weld; 0: none); ``glued_whole_filter``, whether a glued pair that is
+still a whole shape (as ``glued_whole_ratio`` says) goes through the consistency filter
+(:func:`filter_matches`), which is made for parts, where a keypoint may have no counterpart: false
+keeps the matcher's own pairs, whose consistency step already judged them (true: the fourteenth
+session's; docs/calibration.md, "Fifteenth session"); ``swap``, with ``enabled = "auto"`` or ``true``, a target
 that looks like a part of the source (:func:`hiercorr.partial_detect.partial_evidence`) is
 matched the other way and the answer turned back (:mod:`hiercorr.swap`; false: matched as
 given, with a warning under ``"auto"``); ``part_matcher``, the matcher plugin of a source

@@ -429,8 +429,15 @@ class Pipeline:
                 with _timed(timings, "weld_cut"):
                     a, b, weld_warnings, cuts = self._cut_welds(a, b)
             a, ratio = self._in_target_units(a, b)
+        settings = self.config["partial"]
+        whole = bool(cuts) and ratio >= settings["glued_whole_ratio"]  # a glued pair that is still whole
+        unfiltered = partial and whole and not settings["glued_whole_filter"]
         a, b, found, (pairs, unmatched, reasons), band_note = self._matched(a, b, partial, part, ratio, timings,
-                                                                            welded=bool(cuts))
+                                                                            welded=bool(cuts), filtered=not unfiltered)
+        if unfiltered:
+            notes.append(f"the matcher's pairs kept unfiltered: the glued pair is still whole ({ratio:.3f} of the "
+                         f"target's area >= glued_whole_ratio {settings['glued_whole_ratio']:g}; [partial] "
+                         "glued_whole_filter = false)")
         src = a.keypoint_vertices_original[pairs.source]
         tgt = b.keypoint_vertices_original[pairs.target]
         corr = Correspondences(src, tgt, pairs.level, pairs.cost)
@@ -463,7 +470,7 @@ class Pipeline:
         )
 
     def _matched(self, a: PreparedShape, b: PreparedShape, partial: bool, part: bool, ratio: float,
-                 timings: dict[str, float], *, welded: bool = False
+                 timings: dict[str, float], *, welded: bool = False, filtered: bool = True
                  ) -> tuple[PreparedShape, PreparedShape, Any, tuple[Correspondences, np.ndarray, Any], list[str]]:
         """The matcher's answer, filtered in partial mode: the two shapes it was found on, the
         matcher's result, (pairs, unmatched keypoints, their reasons or None) and a note.
@@ -474,7 +481,8 @@ class Pipeline:
         (:func:`hiercorr.partial_scale.local_band`); the answer with more consistent pairs is
         kept (the first on a tie). The solver time is the two's sum. ``welded``: handles were cut
         (glued contacts), so the filter's orientation vote is off (the shapes' tangent frames
-        follow the geodesics of the glued meshes).
+        follow the geodesics of the glued meshes). ``filtered`` False: no partial filter even in
+        partial mode (a glued pair that is still whole, ``[partial] glued_whole_filter``).
         """
         settings = self.config["partial"]
         matcher = self._part_matcher if partial and part and self._part_matcher is not None else \
@@ -493,7 +501,7 @@ class Pipeline:
                 found = matcher.match(sa, sb, self._plugins["solver"])
             kept: tuple[Correspondences, np.ndarray, tuple[str, ...] | None] = (
                 found.pairs, np.setdiff1d(np.arange(len(sa.keypoints)), found.pairs.source), None)
-            if partial:  # issue 15: consistent matches only (hiercorr.partial)
+            if partial and filtered:  # issue 15: consistent matches only (hiercorr.partial)
                 with _timed(timings, "partial"):
                     kept = self._partial(sa, sb, found.pairs, orientation=not welded)
             answers.append((sa, sb, found, kept))
