@@ -186,6 +186,8 @@ def test_a_glued_whole_pair_keeps_the_matchers_pairs(monkeypatch: pytest.MonkeyP
     assert not calls and len(found) == 1
     assert np.array_equal(r.keypoint_pairs, found[0])
     assert any("kept unfiltered" in w for w in r.warnings)
+    back = pipe.match(b, a)  # the glued shape as the target: whole either way round
+    assert len(calls) == 0 and any("kept unfiltered" in w for w in back.warnings)
     Pipeline({**small, "partial": {"enabled": True, "glued_whole_filter": True}}).match(a, b)
     assert len(calls) == 1
     with pytest.raises(ConfigError, match="glued_whole_filter"):

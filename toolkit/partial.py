@@ -504,7 +504,8 @@ handles cut, each with its own eigenpairs (:mod:`hiercorr.weld_basis`; ``""``: t
 session's choice, ``refiner`` when the area ratio is below 1, else ``[refine]`` on the glued mesh);
 ``glued_snap_radius``, that refiner's ``snap_radius`` (seed snapping by WKS, which a cut band's
 new rim changes near the weld; 0: none); ``glued_whole_filter``, whether a glued pair that is
-still a whole shape (as ``glued_whole_ratio`` says) goes through the consistency filter
+still a whole shape (the smaller of the two keeps at least ``glued_whole_ratio`` of the larger's
+area, whichever of the two is glued) goes through the consistency filter
 (:func:`filter_matches`), which is made for parts, where a keypoint may have no counterpart: false
 keeps the matcher's own pairs, whose consistency step already judged them (true: the fourteenth
 session's; docs/calibration.md, "Fifteenth session"); ``swap``, with ``enabled = "auto"`` or ``true``, a target

@@ -421,23 +421,26 @@ class Pipeline:
         """:meth:`match` of two prepared shapes once the partial mode is decided (``notes``:
         the warnings that say why; ``timings`` filled in; ``part``: the source is a part of the
         target, matched by ``[partial] part_matcher`` in partial mode)."""
-        ratio = 1.0
+        ratio = share = 1.0
         weld_warnings: list[str] = []
         cuts: dict[str, Any] = {}
         if partial:  # issue 15: a part in the whole's units (hiercorr.partial_scale)
             if self.config["partial"]["weld_cut"]:  # issue 15: handles the other shape lacks cut (hiercorr.welds)
                 with _timed(timings, "weld_cut"):
                     a, b, weld_warnings, cuts = self._cut_welds(a, b)
+            share = (a.comparable_scale / b.comparable_scale) ** 2
+            share = min(share, 1.0 / share)  # the smaller shape's share of the larger's area, either way round
             a, ratio = self._in_target_units(a, b)
         settings = self.config["partial"]
-        whole = bool(cuts) and ratio >= settings["glued_whole_ratio"]  # a glued pair that is still whole
+        # a glued pair that is still whole, neither shape's area eaten by the glue (a glued target too)
+        whole = bool(cuts) and share >= settings["glued_whole_ratio"]
         unfiltered = partial and whole and not settings["glued_whole_filter"]
         a, b, found, (pairs, unmatched, reasons), band_note = self._matched(a, b, partial, part, ratio, timings,
                                                                             welded=bool(cuts), filtered=not unfiltered)
         if unfiltered:
-            notes.append(f"the matcher's pairs kept unfiltered: the glued pair is still whole ({ratio:.3f} of the "
-                         f"target's area >= glued_whole_ratio {settings['glued_whole_ratio']:g}; [partial] "
-                         "glued_whole_filter = false)")
+            notes.append(f"the matcher's pairs kept unfiltered: the glued pair is still whole (the smaller keeps "
+                         f"{share:.3f} of the larger's area >= glued_whole_ratio {settings['glued_whole_ratio']:g}; "
+                         "[partial] glued_whole_filter = false)")
         src = a.keypoint_vertices_original[pairs.source]
         tgt = b.keypoint_vertices_original[pairs.target]
         corr = Correspondences(src, tgt, pairs.level, pairs.cost)
