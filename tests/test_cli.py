@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -107,6 +108,9 @@ def test_prepare_match_tree_show(capsys, pair, tmp_path):
                          "--ground-truth", str(pair["ground_truth"]), "--symmetry", str(pair["symmetry"]))
     assert code == 0, err
     assert "correspondences" in out and "error" in out
+    # the preparation the command did itself is reported (it was printed as 0.00 s before)
+    found = re.search(r"\(prepare (\d+\.\d+) s \+ (\d+\.\d+) s\)", out)
+    assert found and float(found.group(1)) > 0.0, out
     rows = list(csv.DictReader(out_csv.open()))
     assert rows and set(rows[0]) == {"source_vertex", "target_vertex", "level", "cost"}
     out_json = tmp_path / "out.json"
@@ -115,6 +119,7 @@ def test_prepare_match_tree_show(capsys, pair, tmp_path):
     doc = json.loads(out_json.read_text())
     assert len(doc["correspondences"]) == len(rows)
     assert doc["config"]["keypoints"]["n_points"] == 60 and "matching" in doc["timings"]
+    assert doc["timings"]["prepare_source"] > 0.0  # the command's own preparation, as printed
     # a prepared shape made with another config is refused
     code, _, err = run(capsys, "match", str(pair["source"]), str(prep))
     assert code == 2 and "another configuration" in err

@@ -7,8 +7,10 @@ internal error (a bug: the message asks for a report; ``--verbose`` shows the tr
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -120,8 +122,13 @@ def cmd_match(args: argparse.Namespace) -> int:
     if args.output and Path(args.output).suffix.lower() not in (".csv", ".json"):
         raise UsageError(f"the output must end in .csv or .json, got {Path(args.output).name!r}")
     pipe = _pipeline(args)
-    a, b = pipe.prepare(args.source), pipe.prepare(args.target)
-    result = pipe.match(a, b)
+    t0 = time.perf_counter()
+    a = pipe.prepare(args.source)
+    t1 = time.perf_counter()
+    b = pipe.prepare(args.target)
+    prepare = {"prepare_source": t1 - t0, "prepare_target": time.perf_counter() - t1}
+    result = pipe.match(a, b)  # it meets the shapes prepared: the preparation timed here is theirs
+    result = dataclasses.replace(result, timings={**result.timings, **prepare})
     if args.dense and result.dense is None:
         raise UsageError(f"--dense needs a dense map, but the refiner {result.config['refine']['use']!r} "
                           "gives none; use [refine] use = \"fmap\"")
@@ -129,7 +136,7 @@ def cmd_match(args: argparse.Namespace) -> int:
     dense_report = _evaluate_dense(args, result, b) if args.ground_truth and result.dense is not None else None
     t = result.timings
     _say(f"{len(result)} correspondences; matching {t.get('matching', 0):.3f} s "
-         f"(prepare {t.get('prepare_source', 0):.2f} s + {t.get('prepare_target', 0):.2f} s)"
+         f"(prepare {t['prepare_source']:.2f} s + {t['prepare_target']:.2f} s)"
          + (f"; dense map of {result.dense.size} vertices, refine {t.get('refine', 0):.2f} s"
             if result.dense is not None else "")
          + (f" (+ the refiners' basis {t['refine_basis']:.2f} s, once per shape)" if t.get("refine_basis") else ""))
