@@ -173,6 +173,12 @@ def check_invariants(tree: DecompositionTree, mesh: Mesh, k: int) -> None:
             assert c.patch_faces.size and c.patch_faces.max() < mesh.n_faces
     for lvl, nodes in enumerate(tree.levels()):
         assert all(n.level == lvl for n in nodes)
+    lines = tree.summary().splitlines()
+    for n in tree:  # the summary says how many of an internal node's keypoints no child holds
+        line = next(x for x in lines if x.startswith(f"  node {n.id:3d} "))
+        held = set().union(*(set(c.keypoints.tolist()) for c in tree.children(n)))
+        missing = 0 if n.is_leaf else n.keypoints.size - len(held)
+        assert (f"({missing} keypoints in none of them)" in line) == (missing > 0), line
     again = DecompositionTree.from_dict(json.loads(json.dumps(tree.to_dict())))
     assert again.summary() == tree.summary()
     for a, b in zip(tree, again):

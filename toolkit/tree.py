@@ -168,6 +168,10 @@ class DecompositionTree:
             lines.append(f"level {lvl}: {len(nodes)} region(s)")
             for n in nodes:
                 kind = "leaf" if n.is_leaf else f"{len(n.children)} children"
+                if not n.is_leaf:  # the clustering leaves keypoints between clusters out of the level
+                    inside = np.unique(np.concatenate([self.nodes[c].keypoints for c in n.children]))
+                    if inside.size < n.keypoints.size:
+                        kind += f" ({n.keypoints.size - inside.size} keypoints in none of them)"
                 lines.append(
                     f"  node {n.id:3d} (parent {n.parent:3d}): {n.keypoints.size:3d} keypoints, "
                     f"area {n.area:.3f}, medoid {n.medoid}, {kind}"
