@@ -256,8 +256,14 @@ def test_bench_report_counts_the_pairs_in_partial_mode(tmp_path) -> None:
     rows = [{"method": "hierarchical", "manifest": "m", "source": s, "target": "t", "transformation": "partial",
              "strength": 1, "status": "ok", "M": 3, "error_normalised": 0.02, "partial": on}
             for s, on in (("a", True), ("b", False), ("c", True))]
+    # mirror images: the dense map's flag where there is a dense map (a: mirrored sparse pairs, direct
+    # dense map), else the sparse pairs' (c)
+    rows[0].update(symmetric=True, dense_error_normalised=0.01, dense_symmetric=False)
+    rows[1].update(symmetric=False, dense_error_normalised=0.01, dense_symmetric=True)
+    rows[2].update(symmetric=True)
     header, body = table_by_manifest(rows)
     assert body[0][header.index("partial mode")] == 2 and body[0][header.index("ok")] == 3
+    assert body[0][header.index("mirrored")] == 2
     assert "partial" in COLUMNS and "swapped" in COLUMNS
     write_reports(rows, tmp_path)
     assert "partial mode" in (tmp_path / "summary.md").read_text()

@@ -13,11 +13,12 @@ import numpy as np
 
 from hiercorr.fileio import atomic_write_bytes, atomic_write_text
 
-__all__ = ["write_reports", "strength_columns", "table_by_method", "table_by_transformation", "table_by_manifest"]
+__all__ = ["write_reports", "strength_columns", "table_by_method", "table_by_transformation", "table_by_manifest",
+           "mirrored"]
 
 COLUMNS = ["method", "manifest", "source", "target", "transformation", "strength", "status", "M",
            "n_evaluated", "coverage", "error", "error_normalised", "symmetric", "seed_error_normalised",
-           "dense_error", "dense_error_normalised", "dense_n_evaluated", "prepare_source_s",
+           "dense_error", "dense_error_normalised", "dense_n_evaluated", "dense_symmetric", "prepare_source_s",
            "prepare_target_s", "matching_s", "solver_s", "refine_s", "refine_basis_s", "partial", "swapped", "message"]
 
 THRESHOLDS = np.linspace(0.0, 0.25, 51)
@@ -89,12 +90,21 @@ def table_by_method(rows: Sequence[dict[str, Any]], key: str = "error_normalised
     return header, body
 
 
+def mirrored(row: dict[str, Any]) -> bool:
+    """Whether a pair's answer scored best against the symmetric image of the truth (Eq. 14 takes
+    the lower of the two errors): a map that sends the left side to the right. The dense map's
+    when there is one, else the sparse pairs'."""
+    key = "dense_symmetric" if row.get("dense_error_normalised") is not None else "symmetric"
+    return bool(row.get(key))
+
+
 def table_by_manifest(rows: Sequence[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]:
     """Mean normalised errors per data set and method: sparse pairs, the matcher's seed pairs
     before refinement, the dense map; the refinement time; how many pairs ran in partial mode
-    (``[partial] enabled = "auto"`` decides per pair)."""
+    (``[partial] enabled = "auto"`` decides per pair); how many answers are mirror images
+    (:func:`mirrored`: counted in the errors as right, as the SHREC'10 protocol does)."""
     header = ["manifest", "method", "sparse", "sparse before refine", "dense", "refine s", "refine_basis s",
-              "partial mode", "ok", "failed"]
+              "partial mode", "mirrored", "ok", "failed"]
     body = []
     for man in sorted({r["manifest"] for r in rows}):
         for method in sorted({r["method"] for r in rows if r["manifest"] == man}):
@@ -104,7 +114,8 @@ def table_by_manifest(rows: Sequence[dict[str, Any]]) -> tuple[list[str], list[l
                          _mean(r.get("seed_error_normalised") for r in ok),
                          _mean(r.get("dense_error_normalised") for r in ok),
                          _mean(r.get("refine") for r in ok), _total(r.get("refine_basis") for r in ok),
-                         sum(bool(r.get("partial")) for r in ok), len(ok), len(mine) - len(ok)])
+                         sum(bool(r.get("partial")) for r in ok), sum(mirrored(r) for r in ok), len(ok),
+                         len(mine) - len(ok)])
     return header, body
 
 
