@@ -8,7 +8,9 @@ surface's orientation (a region sent onto its mirror twin), ZoomOut restarts fro
 keeps it and from the part that reverses it (a clean whole-shape mirror is the symmetric
 ambiguity; a map half on each side is the error). All this runs from two starts, the matcher's
 target keypoints and the same targets snapped to the nearby vertex of nearest WKS
-(:mod:`hiercorr.seeds`), and the start whose map has the smaller defect is kept; its
+(:mod:`hiercorr.seeds`), and the start whose map has the smaller defect is kept. When that map
+is the clean mirror image (most samples reversed), the target's own reflection
+(:mod:`hiercorr.symmetry`) turns it into the direct map. Its
 point-to-point map is then read for every working-mesh vertex of the source and sharpened by
 ZoomOut steps on that dense map. Its constants and the experiments that chose them:
 docs/paper-reading.md, "Issue 12" (and its third to seventh sessions).
@@ -28,7 +30,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
-from hiercorr.errors import ConfigError, DescriptorInputError, RefinementError
+from hiercorr.errors import ConfigError, DescriptorInputError, OrientationError, RefinementError
 from hiercorr.fmap import (
     candidate_lists,
     fit_functional_map,
@@ -47,6 +49,7 @@ from hiercorr.orientation import map_orientation, outward_sign, sample_triangles
 from hiercorr.params import check_bool, check_float, check_int, check_int_tuple
 from hiercorr.plugins.spectral_descriptors import WaveKernelSignature
 from hiercorr.seeds import snap_targets
+from hiercorr.symmetry import reflection_map
 
 if TYPE_CHECKING:
     from hiercorr.prepared import PreparedShape
@@ -231,6 +234,33 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         map is the same to the bit for any value (the starts are independent and compared in
         order). 2: 0.72-0.80 s a pair against 0.93-1.05 s with 1 (four tosca pairs at 10k
         vertices, timed alone: docs/benchmarks.md, "Seventh session").
+    unmirror : bool
+        When the chosen map reverses the orientation of more than half the samples (the clean
+        mirror image of the truth on a bilaterally symmetric pair: every left limb on the right
+        one, which SHREC'10's protocol scores as right), find the target's reflection
+        (:func:`hiercorr.symmetry.reflection_map`), send the map through it, refit at
+        ``unmirror_k`` and grow by ZoomOut again: the direct map. False keeps the mirror (the
+        sixteenth session's refiner). Mirrored dense maps: tosca 1 of 17 -> 0, tosca5k 2 of 11
+        -> 0, TOPKIDS 3 of 15 -> 1 (kid15, a failing glued pair the partial refiner maps),
+        docs/benchmarks.md, "Seventeenth session".
+    unmirror_score : float
+        The reflection must reverse at least this much more of the samples than it leaves
+        uncovered (``Reflection.score``; 0.78-0.90 on TOSCA's and TOPKIDS' null shapes).
+    unmirror_signature : float
+        ... and change the heat kernel signature by at most this much
+        (:func:`hiercorr.symmetry.signature_error` at the refiner's 2000 samples: 0.0002-0.0018 on
+        TOSCA wolf0, cat0, horse0, gorilla1, tosca5k centaur0 and TOPKIDS kid00; 0.14-0.22 on
+        generated parts without a mirror symmetry, a cat and a horse with a ball removed and a dog
+        view; 0.0005-0.006 on plane cuts, which keep it). Coarse toy meshes sit higher (a
+        symmetric 600-sample blob 0.02, an asymmetric one 0.16): 0.05 leaves a margin both ways.
+    unmirror_k : int
+        Basis size of the functional map refitted to the reflected map before ZoomOut grows it.
+        Dense error of the turned maps (tosca cat2, tosca5k centaur1 and centaur2, where 15, 25
+        and 40 were tried; checked on TOPKIDS kid09 and kid11): 40 at least as good as 25 on each,
+        and 15 worst (kid09 stays a mirror at 15: its defect rises by 0.08).
+    unmirror_tolerance : float
+        The turned map is kept when its defect (the orientation rounds' judge) is at most this
+        much above the mirror's and it keeps the orientation of most samples.
     """
 
     name: ClassVar[str] = "fmap"
@@ -249,6 +279,11 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
     snap_radius: float = 0.03
     threads: int = 2
     polish_area_weights: bool = True
+    unmirror: bool = True
+    unmirror_score: float = 0.6
+    unmirror_signature: float = 0.05
+    unmirror_k: int = 40
+    unmirror_tolerance: float = 0.05
 
     def __post_init__(self) -> None:
         owner = self._check_spectral()
@@ -268,6 +303,11 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         check_float(owner, "snap_radius", self.snap_radius, low=0.0)
         check_int(owner, "threads", self.threads, low=1)
         check_bool(owner, "polish_area_weights", self.polish_area_weights)
+        check_bool(owner, "unmirror", self.unmirror)
+        check_float(owner, "unmirror_score", self.unmirror_score, low=-1.0, high=1.0)
+        check_float(owner, "unmirror_signature", self.unmirror_signature, low=0.0)
+        check_int(owner, "unmirror_k", self.unmirror_k, low=2)
+        check_float(owner, "unmirror_tolerance", self.unmirror_tolerance, low=0.0)
 
     def refine(self, source: "PreparedShape", target: "PreparedShape",
                matches: "KeypointMatches") -> NDArray[np.int64]:
@@ -336,7 +376,10 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
                 if best is None or defect < best[0]:
                     best = (defect, c, restarted, targets, keep)
             assert best is not None  # starts is never empty
-            _, c, restarted, pb, keep = best
+            defect, c, restarted, pb, keep = best
+            if self.unmirror and judge is not None:
+                c, flipped = self._unmirror(target, judge, defect, c, samp_b, rows_a, rows_b, grow)
+                restarted = restarted or flipped
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
             out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
             if self.polish_k:
@@ -419,6 +462,47 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
             defect, reversed_now, score, c, images = best
             restarted = True
         return c, restarted, defect
+
+    def _unmirror(self, target: "PreparedShape",
+                  judge: Callable[[NDArray[np.int64]], tuple[float, float, NDArray[np.float64]]], defect: float,
+                  c: NDArray[np.float64], samples_b: NDArray[np.int64], rows_a: NDArray[np.float64],
+                  rows_b: NDArray[np.float64],
+                  grow: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.int64]]]
+                  ) -> tuple[NDArray[np.float64], bool]:
+        """Turn a map that reverses the orientation of most samples (the clean mirror image of
+        the truth on a symmetric pair) into the direct one: the target's reflection
+        (:func:`hiercorr.symmetry.reflection_map`) after the map, refitted at ``unmirror_k`` and
+        grown again by ZoomOut. Kept when the reflection is clean (score >= ``unmirror_score``,
+        signature error <= ``unmirror_signature``),
+        the new map keeps most samples' orientation and its defect is at most
+        ``unmirror_tolerance`` above the mirror's. Return the functional map and whether it
+        changed."""
+        at = pointwise_map(c, rows_a, rows_b, self.adjoint)  # positions in the target samples
+        reversed_now = float(np.mean(judge(samples_b[at])[2] < 0))
+        if reversed_now <= 0.5:
+            return c, False
+        k = min(self.k_final, rows_a.shape[1], rows_b.shape[1])
+        xb = target.mesh.vertices
+        nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
+        try:
+            refl = reflection_map(xb, nb, samples_b, rows_b[:, :k], target.refine_spectrum.eigenvalues,
+                                  k_final=min(40, k))
+        except OrientationError as err:  # too small a basis or too few samples: keep the map
+            log.info("fmap refiner: the mirror map stays (%s)", err)
+            return c, False
+        if refl.score < self.unmirror_score or refl.signature_error > self.unmirror_signature:
+            log.info("fmap refiner: the map reverses %.2f of the samples, but the target shows no clean reflection "
+                     "(score %.3f, unmirror_score %g; signature error %.4f, unmirror_signature %g): kept",
+                     reversed_now, refl.score, self.unmirror_score, refl.signature_error, self.unmirror_signature)
+            return c, False
+        k0 = min(self.unmirror_k, k)
+        new_c, images = grow(functional_map_from_pointwise(rows_a[:, :k0], rows_b[refl.images[at], :k0]))
+        new_defect, _, score = judge(images)
+        kept = float(np.mean(score < 0)) < 0.5 and new_defect <= defect + self.unmirror_tolerance
+        log.info("fmap refiner: the map reverses %.2f of the samples; through the target's reflection (score %.3f) "
+                 "it reverses %.2f, defect %.3f -> %.3f: %s", reversed_now, refl.score, float(np.mean(score < 0)),
+                 defect, new_defect, "turned direct" if kept else "the mirror kept")
+        return (new_c, True) if kept else (c, False)
 
     def _snapped(self, source: "PreparedShape", target: "PreparedShape", pa: NDArray[np.int64],
                  pb: NDArray[np.int64]) -> NDArray[np.int64]:
