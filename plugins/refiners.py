@@ -491,17 +491,19 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
             log.info("fmap refiner: the mirror map stays (%s)", err)
             return c, False
         if refl.score < self.unmirror_score or refl.signature_error > self.unmirror_signature:
-            log.info("fmap refiner: the map reverses %.2f of the samples, but the target shows no clean reflection "
-                     "(score %.3f, unmirror_score %g; signature error %.4f, unmirror_signature %g): kept",
-                     reversed_now, refl.score, self.unmirror_score, refl.signature_error, self.unmirror_signature)
+            log.warning("fmap refiner: the dense map reverses the orientation of %.2f of the samples (a mirror "
+                        "image), and the target shows no clean reflection to turn it by (score %.3f, unmirror_score "
+                        "%g; signature error %.4f, unmirror_signature %g): kept as it is", reversed_now, refl.score,
+                        self.unmirror_score, refl.signature_error, self.unmirror_signature)
             return c, False
         k0 = min(self.unmirror_k, k)
         new_c, images = grow(functional_map_from_pointwise(rows_a[:, :k0], rows_b[refl.images[at], :k0]))
         new_defect, _, score = judge(images)
         kept = float(np.mean(score < 0)) < 0.5 and new_defect <= defect + self.unmirror_tolerance
-        log.info("fmap refiner: the map reverses %.2f of the samples; through the target's reflection (score %.3f) "
-                 "it reverses %.2f, defect %.3f -> %.3f: %s", reversed_now, refl.score, float(np.mean(score < 0)),
-                 defect, new_defect, "turned direct" if kept else "the mirror kept")
+        (log.info if kept else log.warning)(
+            "fmap refiner: the map reverses %.2f of the samples; through the target's reflection (score %.3f) it "
+            "reverses %.2f, defect %.3f -> %.3f: %s", reversed_now, refl.score, float(np.mean(score < 0)), defect,
+            new_defect, "turned direct" if kept else "the mirror image kept (the turned map was worse)")
         return (new_c, True) if kept else (c, False)
 
     def _snapped(self, source: "PreparedShape", target: "PreparedShape", pa: NDArray[np.int64],

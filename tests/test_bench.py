@@ -102,3 +102,20 @@ def test_table1_reports_the_mean_and_the_median_matching_time():
     row = dict(zip(header, body[0]))
     assert row["matching s"] == pytest.approx(0.31) and row["median matching s"] == pytest.approx(0.02)
     assert row["failed"] == 1
+
+
+def test_a_mirror_dense_map_scores_as_right_with_the_flip_and_as_wrong_without(manifest):
+    """Eq. 14 forgives a map onto the symmetric image of the truth; ``dense_direct_normalised``
+    is the same map's error without the flip."""
+    import numpy as np
+
+    from hiercorr.bench.batch import PairTask, score_dense
+
+    root = manifest.parent
+    truth = np.loadtxt(root / "ground_truth.txt", dtype=np.int64, comments="#")
+    sym = np.loadtxt(root / "symmetry.txt", dtype=np.int64, comments="#")
+    task = PairTask("k", "m", str(root / "source.off"), str(root / "target.off"), truth=(str(manifest), 0))
+    right, mirror = score_dense(task, truth), score_dense(task, sym[truth])
+    assert right["dense_error_normalised"] == right["dense_direct_normalised"] == 0.0
+    assert not right["dense_symmetric"] and mirror["dense_symmetric"]
+    assert mirror["dense_error_normalised"] < 0.01 < 0.1 < mirror["dense_direct_normalised"]

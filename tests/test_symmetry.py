@@ -114,13 +114,15 @@ def test_the_refiner_turns_a_clean_mirror_answer_direct(fixture):
                           reg.create("refiner", "fmap").refine(a, b, direct))
 
 
-def test_a_mirror_is_kept_when_the_reflection_is_not_clean_enough(fixture):
+def test_a_mirror_is_kept_when_the_reflection_is_not_clean_enough(fixture, caplog):
     a, b, truth = fixture
     seed, twin = _mirrored_seed(a, b, truth)
     reg = make_registry()
     mirror = reg.create("refiner", "fmap", {"unmirror": False}).refine(a, b, seed)
     for strict in ({"unmirror_score": 1.0}, {"unmirror_signature": 0.0}):
+        caplog.clear()
         assert np.array_equal(reg.create("refiner", "fmap", strict).refine(a, b, seed), mirror)
+        assert any(r.levelname == "WARNING" and "mirror image" in r.getMessage() for r in caplog.records)
 
 
 def test_unmirror_parameters_are_validated():

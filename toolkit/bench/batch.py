@@ -149,7 +149,8 @@ def _score(task: PairTask, a, b, c) -> dict[str, Any]:
 
 
 def score_dense(task: PairTask, dense: Any) -> dict[str, Any]:
-    """Eq. 14 of a dense map on the seeded sample of :func:`hiercorr.evaluation.dense_sample`."""
+    """Eq. 14 of a dense map on the seeded sample of :func:`hiercorr.evaluation.dense_sample`, and
+    the same error without the symmetric flip (``dense_direct_normalised``)."""
     from hiercorr.bench.manifest import load_manifest, pair_ground_truth
     from hiercorr.evaluation import evaluate_dense
     from hiercorr.meshfiles import read_mesh
@@ -159,8 +160,11 @@ def score_dense(task: PairTask, dense: Any) -> dict[str, Any]:
     target = read_mesh(task.target)
     truth, sym_truth = pair_ground_truth(pair, int(np.asarray(dense).size), target.n_vertices)
     rep = evaluate_dense(target, dense, truth, symmetric_ground_truth=sym_truth)
+    # the error without the symmetric flip, as a user transferring a label meets it
+    direct = evaluate_dense(target, dense, truth) if rep.flipped else rep
     return {"dense_error": rep.mean_error, "dense_error_normalised": rep.mean_error_normalized,
-            "dense_n_evaluated": rep.n_evaluated, "dense_symmetric": rep.flipped}
+            "dense_n_evaluated": rep.n_evaluated, "dense_symmetric": rep.flipped,
+            "dense_direct_normalised": direct.mean_error_normalized}
 
 
 # -- the engine ------------------------------------------------------------------------------

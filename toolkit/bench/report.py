@@ -18,7 +18,8 @@ __all__ = ["write_reports", "strength_columns", "table_by_method", "table_by_tra
 
 COLUMNS = ["method", "manifest", "source", "target", "transformation", "strength", "status", "M",
            "n_evaluated", "coverage", "error", "error_normalised", "symmetric", "seed_error_normalised",
-           "dense_error", "dense_error_normalised", "dense_n_evaluated", "dense_symmetric", "prepare_source_s",
+           "dense_error", "dense_error_normalised", "dense_n_evaluated", "dense_symmetric",
+           "dense_direct_normalised", "prepare_source_s",
            "prepare_target_s", "matching_s", "solver_s", "refine_s", "refine_basis_s", "partial", "swapped", "message"]
 
 THRESHOLDS = np.linspace(0.0, 0.25, 51)
@@ -102,9 +103,10 @@ def table_by_manifest(rows: Sequence[dict[str, Any]]) -> tuple[list[str], list[l
     """Mean normalised errors per data set and method: sparse pairs, the matcher's seed pairs
     before refinement, the dense map; the refinement time; how many pairs ran in partial mode
     (``[partial] enabled = "auto"`` decides per pair); how many answers are mirror images
-    (:func:`mirrored`: counted in the errors as right, as the SHREC'10 protocol does)."""
-    header = ["manifest", "method", "sparse", "sparse before refine", "dense", "refine s", "refine_basis s",
-              "partial mode", "mirrored", "ok", "failed"]
+    (:func:`mirrored`: counted in the errors as right, as the SHREC'10 protocol does), and the
+    dense error without that flip ("dense, no flip": a mirror answer counted as the error it is)."""
+    header = ["manifest", "method", "sparse", "sparse before refine", "dense", "dense, no flip", "refine s",
+              "refine_basis s", "partial mode", "mirrored", "ok", "failed"]
     body = []
     for man in sorted({r["manifest"] for r in rows}):
         for method in sorted({r["method"] for r in rows if r["manifest"] == man}):
@@ -113,6 +115,7 @@ def table_by_manifest(rows: Sequence[dict[str, Any]]) -> tuple[list[str], list[l
             body.append([man, method, _mean(r.get("error_normalised") for r in ok),
                          _mean(r.get("seed_error_normalised") for r in ok),
                          _mean(r.get("dense_error_normalised") for r in ok),
+                         _mean(r.get("dense_direct_normalised") for r in ok),
                          _mean(r.get("refine") for r in ok), _total(r.get("refine_basis") for r in ok),
                          sum(bool(r.get("partial")) for r in ok), sum(mirrored(r) for r in ok), len(ok),
                          len(mine) - len(ok)])
