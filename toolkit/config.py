@@ -79,6 +79,7 @@ CORE_DEFAULTS: dict[str, dict[str, Any]] = {
     "tree": {"leaf_area": 0.1, "max_depth": 8},
     "plugins": {"disable": []},
     "partial": dict(PARTIAL_DEFAULTS),  # issue 15: see hiercorr.partial
+    "parallel": {"processes": 2},
 }
 """Core settings. ``target_vertices``: simplify to about this many vertices (Section 5.1:
 10,000). ``spike_ratio``: move every vertex whose offset from its neighbours' mean exceeds this
@@ -93,7 +94,10 @@ density filter's cut-off (Eq. 1), a number or ``"auto"`` (the rule of
 this fraction of the shape is a leaf (Algorithm 1, line 3). ``plugins.disable``: plugin names
 (``"iss"``), kind-qualified names, or plugin module or entry-point names to leave out.
 ``partial``: keep only mutually consistent matches after the matcher and leave the other
-keypoints unmatched (:data:`hiercorr.partial.PARTIAL_DEFAULTS`)."""
+keypoints unmatched (:data:`hiercorr.partial.PARTIAL_DEFAULTS`). ``parallel.processes``: the
+processes one preparation may use; 2 computes the keypoints' geodesics in a forked second
+process while this one solves the eigenpairs (:mod:`hiercorr.beside`: Linux with 2+ usable cores;
+the same prepared shape to the bit, so it is not part of the cache key), 1 one after the other."""
 
 PREPARE_SECTIONS: tuple[str, ...] = (
     "preprocess", "spectrum", "density", "tree",
@@ -152,6 +156,8 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_bool(owner, "enabled", out["enabled"])
         if out["cutoff"] != "auto":
             check_float(owner, "cutoff", out["cutoff"], low=0.0)
+    elif section == "parallel":
+        check_int(owner, "processes", out["processes"], low=1)
     elif section == "tree":
         check_float(owner, "leaf_area", out["leaf_area"], low=0.0, high=1.0, closed="neither")
         check_int(owner, "max_depth", out["max_depth"], low=1)

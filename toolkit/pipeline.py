@@ -231,12 +231,13 @@ class Pipeline:
             )
 
     def _prepare_mesh(self, original: Mesh) -> PreparedShape:
+        from .beside import run_beside
         from .decomposition import build_tree
         from .density import density_cutoff, density_filter, keypoint_density
         from .preprocess import clean_mesh, largest_component, simplify_mesh, smoothed_area
         from .refine_basis import RefineBasis
         from .repair import make_manifold
-        from .spectral import cotangent_laplacian, eigenpairs
+        from .spectral import Spectrum, cotangent_laplacian, eigenpairs
         from .spikes import remove_spikes
 
         cfg = self.config
@@ -290,9 +291,6 @@ class Pipeline:
                     )
                     work, to_original = comp.mesh, to_original[comp.to_input]
         work = _unit_area(work)  # again: decimation and repair change the area a little
-        with _timed(timings, "spectrum"):  # the Laplacian is built once, kept for the refiners' basis
-            laplacian = cotangent_laplacian(work.vertices, work.faces)
-            spectrum = eigenpairs(work.vertices, work.faces, cfg["spectrum"]["n_eigenpairs"], laplacian=laplacian)
         with _timed(timings, "keypoints"):
             keypoints = self._plugins["keypoints"].detect(work)
         n_detected = len(keypoints)
@@ -301,16 +299,32 @@ class Pipeline:
                 f"the keypoint detector {cfg['keypoints']['use']!r} found {n_detected} keypoints; "
                 f"at least {MIN_KEYPOINTS} are needed (a finer mesh or more n_points may help)"
             )
-        with _timed(timings, "geodesics"):
-            solver = self._plugins["geodesics"]
-            if getattr(solver, "uses_spectrum", False):  # hand over the prepared spectrum (hookspecs)
+        solver = self._plugins["geodesics"]
+
+        laplacian = None
+
+        def solve_spectrum() -> Spectrum:  # the Laplacian is built once, kept for the refiners' basis
+            nonlocal laplacian
+            t0 = time.perf_counter()
+            laplacian = cotangent_laplacian(work.vertices, work.faces)
+            out = eigenpairs(work.vertices, work.faces, cfg["spectrum"]["n_eigenpairs"], laplacian=laplacian)
+            timings["spectrum"] = time.perf_counter() - t0
+            return out
+
+        if getattr(solver, "uses_spectrum", False):  # hand over the prepared spectrum (hookspecs)
+            spectrum = solve_spectrum()
+            with _timed(timings, "geodesics"):
                 dist = solver.distances(work, keypoints.indices, spectrum=spectrum)
-            else:
-                dist = solver.distances(work, keypoints.indices)
-            dist = np.asarray(dist, dtype=np.float64)
-            geodesics = dist[:, keypoints.indices]
-            geodesics = 0.5 * (geodesics + geodesics.T)
-            np.fill_diagonal(geodesics, 0.0)
+        else:  # independent of the spectrum: beside it, in a second process (hiercorr.beside)
+            t0 = time.perf_counter()
+            dist, spectrum, timings["geodesics"], _ = run_beside(
+                lambda: solver.distances(work, keypoints.indices), solve_spectrum,
+                processes=int(cfg["parallel"]["processes"]))
+            timings["spectrum_and_geodesics"] = time.perf_counter() - t0
+        dist = np.asarray(dist, dtype=np.float64)
+        geodesics = dist[:, keypoints.indices]  # the keypoints' block, symmetrised
+        geodesics = 0.5 * (geodesics + geodesics.T)
+        np.fill_diagonal(geodesics, 0.0)
         if not np.all(np.isfinite(geodesics)):
             raise InvalidMeshError("geodesic distances between keypoints are not finite: is the mesh connected?")
         with _timed(timings, "density"):
