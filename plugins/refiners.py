@@ -260,7 +260,11 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         and 15 worst (kid09 stays a mirror at 15: its defect rises by 0.08).
     unmirror_tolerance : float
         The turned map is kept when its defect (the orientation rounds' judge) is at most this
-        much above the mirror's and it keeps the orientation of most samples.
+        much above the mirror's and it keeps the orientation of most samples. Turning moved the
+        defect by -0.156 to +0.053 on the 15 mirrored pairs of tosca, tosca5k, TOPKIDS and the
+        SHREC'10-style set (+0.017 on the README's example); at 0.05 the two centaur micro-hole
+        pairs at +0.051 and +0.053 stayed mirrors, though turned they are better (dense 0.0130 ->
+        0.0077 with the flip). No turned map was worse than its mirror by more than 0.0008.
     """
 
     name: ClassVar[str] = "fmap"
@@ -283,7 +287,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
     unmirror_score: float = 0.6
     unmirror_signature: float = 0.05
     unmirror_k: int = 40
-    unmirror_tolerance: float = 0.05
+    unmirror_tolerance: float = 0.1
 
     def __post_init__(self) -> None:
         owner = self._check_spectral()
