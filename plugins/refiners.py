@@ -488,9 +488,9 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         k = min(self.k_final, rows_a.shape[1], rows_b.shape[1])
         xb = target.mesh.vertices
         nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
-        try:
-            refl = reflection_map(xb, nb, samples_b, rows_b[:, :k], target.refine_spectrum.eigenvalues,
-                                  k_final=min(40, k))
+        try:  # once per target (a template met by many sources): kept beside its refine basis
+            refl = target.basis.memo(target, ("reflection", self.sample, k), lambda: reflection_map(
+                xb, nb, samples_b, rows_b[:, :k], target.refine_spectrum.eigenvalues, k_final=min(40, k)))
         except OrientationError as err:  # too small a basis or too few samples: keep the map
             log.info("fmap refiner: the mirror map stays (%s)", err)
             return c, False

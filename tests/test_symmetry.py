@@ -131,3 +131,23 @@ def test_unmirror_parameters_are_validated():
                 {"unmirror_signature": -1.0}, {"unmirror_k": 1}):
         with pytest.raises(ConfigError, match=next(iter(bad))):
             reg.create("refiner", "fmap", bad)
+
+
+def test_the_reflection_is_found_once_per_target(fixture, monkeypatch):
+    """A template met by many mirrored sources pays the reflection search once (it is kept
+    beside the target's refine basis, for each sample size)."""
+    import hiercorr.plugins.refiners as refiners
+
+    a, b, truth = fixture
+    seed, _ = _mirrored_seed(a, b, truth)
+    calls = []
+    search = refiners.reflection_map
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return search(*args, **kwargs)
+
+    monkeypatch.setattr(refiners, "reflection_map", counted)
+    ref = make_registry().create("refiner", "fmap", {"sample": 1500})  # a key no other test used
+    first, second = ref.refine(a, b, seed), ref.refine(a, b, seed)
+    assert len(calls) == 1 and np.array_equal(first, second)

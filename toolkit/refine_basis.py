@@ -24,8 +24,9 @@ import logging
 import threading
 import time
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -39,6 +40,8 @@ if TYPE_CHECKING:
 __all__ = ["RefineBasis", "basis_path", "BASIS_FORMAT"]
 
 log = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 BASIS_FORMAT = 1
 """Version of the basis file layout."""
@@ -87,6 +90,7 @@ class RefineBasis:
 
     def __init__(self, path: Path | None = None, laplacian: sp.spmatrix | None = None) -> None:
         self._lock = threading.Lock()
+        self._memo: dict[tuple[Any, ...], Any] = {}
         self._spectrum: Spectrum | None = None
         self._laplacian = laplacian
         self.path = path
@@ -97,11 +101,31 @@ class RefineBasis:
         state = dict(self.__dict__)
         state.pop("_lock")
         state["_laplacian"] = None
+        state["_memo"] = {}  # derived values are recomputed where they are needed
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._lock = threading.Lock()
+        self.__dict__.setdefault("_memo", {})
+
+    def memo(self, shape: "PreparedShape", key: tuple[Any, ...], compute: Callable[[], T]) -> T:
+        """A value that depends only on this shape's basis and on ``key`` (for instance the
+        shape's reflection, :mod:`hiercorr.symmetry`, which a refiner needs once per target and
+        not once per pair), computed on the first call and kept in memory, not in the file.
+
+        The key is taken together with the shape's fingerprint (its working mesh and prepared
+        eigenvalues), so a copy of the shape with another spectrum that shares the slot does not
+        read a value made for the first. Two threads asking at once may both compute it; the first
+        answer is kept.
+        """
+        full = (_fingerprint(shape), shape.refine_eigenpairs, *key)
+        with self._lock:
+            if full in self._memo:
+                return self._memo[full]
+        value = compute()
+        with self._lock:
+            return self._memo.setdefault(full, value)
 
     @property
     def ready(self) -> bool:
