@@ -10,17 +10,33 @@ import sys
 import numpy as np
 import pytest
 
-from hiercorr.beside import run_beside, usable_cores
+from hiercorr.beside import can_fork, run_beside, usable_cores
 from hiercorr.errors import InvalidMeshError
 
-FORKS = sys.platform.startswith("linux") and usable_cores() >= 2
+FORKS = sys.platform.startswith("linux") and usable_cores() >= 2  # and no other thread: can_fork()
 
 
 def test_both_results_come_back():
     parent = os.getpid()
+    forks = can_fork()
     side, main, seconds, parallel = run_beside(lambda: (os.getpid(), np.arange(300_000)), lambda: os.getpid())
     assert main == parent and np.array_equal(side[1], np.arange(300_000))  # larger than a pipe's buffer
-    assert parallel is FORKS and (side[0] != parent) is FORKS and seconds >= 0.0
+    assert parallel is forks and (side[0] != parent) is forks and seconds >= 0.0
+
+
+def test_no_second_process_while_another_thread_runs():
+    import threading
+
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert not can_fork()
+        side, _, _, parallel = run_beside(os.getpid, lambda: 0)
+        assert side == os.getpid() and parallel is False
+    finally:
+        stop.set()
+        other.join()
 
 
 def test_one_process_runs_both_here():
@@ -47,6 +63,8 @@ def test_an_error_of_the_main_computation_waits_for_the_child():
 
 @pytest.mark.skipif(not FORKS, reason="no second process here")
 def test_a_child_that_dies_or_cannot_answer_is_replaced(caplog):
+    if not can_fork():
+        pytest.skip("another thread is running: no second process")
     parent = os.getpid()
 
     def dies():

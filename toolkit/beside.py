@@ -8,9 +8,11 @@ side by side on two cores. The child is a ``fork`` of this process (no imports t
 mesh already in memory), computes its part, sends it back pickled through a pipe and exits; the
 result is the same to the bit as one after the other.
 
-Only on Linux (``fork`` is the safe, cheap default there), with at least two usable cores and
-``processes >= 2``; otherwise, or when the child cannot be started or dies, the side computation
-runs here after the main one (the same answer; the log says why). An exception raised by the
+Only on Linux (``fork`` is the cheap default there), with at least two usable cores,
+``processes >= 2`` and no other Python thread running (a fork copies the locks other threads
+hold, and the child could wait on one forever: a program that prepares shapes from several threads
+gets them one after the other); otherwise, or when the child cannot be started or dies, the side
+computation runs here after the main one (the same answer; the log says why). An exception raised by the
 side computation in the child is raised again here, as it was.
 """
 
@@ -20,11 +22,12 @@ import logging
 import os
 import pickle
 import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-__all__ = ["usable_cores", "run_beside"]
+__all__ = ["usable_cores", "can_fork", "run_beside"]
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +41,12 @@ def usable_cores() -> int:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # not on Linux
         return os.cpu_count() or 1
+
+
+def can_fork(processes: int = 2) -> bool:
+    """Whether :func:`run_beside` would use a second process here and now."""
+    return (processes >= 2 and sys.platform.startswith("linux") and usable_cores() >= 2
+            and threading.active_count() == 1)
 
 
 def _read_all(fd: int) -> bytes:
@@ -96,7 +105,7 @@ def run_beside(side: Callable[[], S], main: Callable[[], M], *, processes: int =
     Exception
         Whatever ``main`` raises, or ``side`` (from the child, as it was raised there).
     """
-    if processes < 2 or not sys.platform.startswith("linux") or usable_cores() < 2:
+    if not can_fork(processes):
         return _one_after_the_other(side, main)
     try:
         read_fd, write_fd = os.pipe()
