@@ -111,3 +111,38 @@ def test_the_processes_setting_is_checked():
         resolve_config({"parallel": {"processes": 0}}, reg)
     with pytest.raises(ConfigError, match="unknown setting"):
         resolve_config({"parallel": {"threads": 2}}, reg)
+
+
+@pytest.mark.skipif(not FORKS, reason="no second process here")
+def test_the_second_process_in_a_fresh_interpreter():
+    """The fork path end to end where no other test's thread can be alive (pytest's own process
+    may hold one, and then :func:`run_beside` rightly runs one after the other)."""
+    import subprocess
+    import textwrap
+
+    script = textwrap.dedent("""
+        import os, signal
+        import numpy as np
+        from hiercorr.beside import can_fork, run_beside
+        from hiercorr.errors import InvalidMeshError
+        parent = os.getpid()
+        assert can_fork()
+        side, main, _, parallel = run_beside(lambda: (os.getpid(), np.arange(300_000)), os.getpid)
+        assert parallel and side[0] != parent and main == parent and side[1].sum() == np.arange(300_000).sum()
+        def dies():
+            if os.getpid() != parent:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return "here"
+        assert run_beside(dies, lambda: 0)[::3] == ("here", False)
+        def fails():
+            raise InvalidMeshError("from the child")
+        try:
+            run_beside(fails, lambda: 0)
+        except InvalidMeshError as exc:
+            assert "from the child" in str(exc)
+        else:
+            raise AssertionError("no error")
+        print("ok")
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
