@@ -171,8 +171,9 @@ class Pipeline:
 
     # -- preparation ---------------------------------------------------------------------------
     def prepare(self, mesh: MeshLike, *, for_matching: bool = True) -> PreparedShape:
-        """Do all per-shape work: clean, simplify, scale, spectrum, keypoints, geodesics,
-        density filter, descriptors and the decomposition tree (saved in the cache when there is
+        """Do all per-shape work: clean, simplify, scale, keypoints, the spectrum and the
+        keypoints' geodesics (side by side in two processes, ``[parallel] processes``), density
+        filter, descriptors and the decomposition tree (saved in the cache when there is
         one), and, for a matcher that reads them (its ``reads_triples``), the keypoints' triple
         orientations (:attr:`PreparedShape.triples`, kept in memory only).
 
