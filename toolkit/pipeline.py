@@ -302,23 +302,18 @@ class Pipeline:
             )
         solver = self._plugins["geodesics"]
 
-        laplacian = None
-
-        def solve_spectrum() -> Spectrum:  # the Laplacian is built once, kept for the refiners' basis
-            nonlocal laplacian
-            t0 = time.perf_counter()
-            laplacian = cotangent_laplacian(work.vertices, work.faces)
-            out = eigenpairs(work.vertices, work.faces, cfg["spectrum"]["n_eigenpairs"], laplacian=laplacian)
-            timings["spectrum"] = time.perf_counter() - t0
-            return out
+        def solve_spectrum() -> tuple[Spectrum, Any]:  # the Laplacian is built once, kept for the refiners' basis
+            with _timed(timings, "spectrum"):
+                lap = cotangent_laplacian(work.vertices, work.faces)
+                return eigenpairs(work.vertices, work.faces, cfg["spectrum"]["n_eigenpairs"], laplacian=lap), lap
 
         if getattr(solver, "uses_spectrum", False):  # hand over the prepared spectrum (hookspecs)
-            spectrum = solve_spectrum()
+            spectrum, laplacian = solve_spectrum()
             with _timed(timings, "geodesics"):
                 dist = solver.distances(work, keypoints.indices, spectrum=spectrum)
         else:  # independent of the spectrum: beside it, in a second process (hiercorr.beside)
             t0 = time.perf_counter()
-            dist, spectrum, timings["geodesics"], _ = run_beside(
+            dist, (spectrum, laplacian), timings["geodesics"], _ = run_beside(
                 lambda: solver.distances(work, keypoints.indices), solve_spectrum,
                 processes=int(cfg["parallel"]["processes"]))
             timings["spectrum_and_geodesics"] = time.perf_counter() - t0

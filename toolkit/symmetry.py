@@ -153,17 +153,21 @@ def reflection_map(points: NDArray[np.float64], normals: NDArray[np.float64], sa
     side = sample_triangles(points, normals, smp)
     spacing = sample_spacing(points, smp)
 
-    def judged(c: NDArray[np.float64], signs: tuple[float, ...]) -> tuple[Reflection, NDArray[np.float64]]:
+    def judged(c: NDArray[np.float64]) -> tuple[float, NDArray[np.int64], float, float]:
+        """(score, images, reversed share, uncovered share) of the self-map of ``c``."""
         images = pointwise_map(c, rows, rows)
         score = map_orientation(points, normals, points, normals, smp, smp[images], source_side=side)
-        return Reflection(images, float(np.mean(score < 0)), uncovered_share(points, smp, smp[images], spacing),
-                          signs, signature_error(rows[:, :c.shape[0]], eigenvalues, images)), c
+        reversed_share = float(np.mean(score < 0))
+        uncovered = uncovered_share(points, smp, smp[images], spacing)
+        return reversed_share - uncovered, images, reversed_share, uncovered
 
     probes = []
     for signs in itertools.product((1.0, -1.0), repeat=n_signs):
         if min(signs) > 0:  # the identity
             continue
-        probes.append(judged(zoomout(np.diag([1.0, *signs]), rows, rows, k_probe, 1), signs))
-    probes.sort(key=lambda r: -r[0].score)  # stable: the first pattern wins a tie
-    grown = [judged(zoomout(c, rows, rows, k_final, 2), r.signs)[0] for r, c in probes[:n_keep]]
-    return max(grown, key=lambda r: r.score)  # the first of equal scores
+        c = zoomout(np.diag([1.0, *signs]), rows, rows, k_probe, 1)
+        probes.append((judged(c)[0], signs, c))
+    probes.sort(key=lambda p: -p[0])  # stable: the first pattern wins a tie
+    grown = [(judged(zoomout(c, rows, rows, k_final, 2)), signs) for _, signs, c in probes[:n_keep]]
+    (_, images, reversed_share, uncovered), signs = max(grown, key=lambda g: g[0][0])  # the first of equal scores
+    return Reflection(images, reversed_share, uncovered, signs, signature_error(rows[:, :k_final], eigenvalues, images))
