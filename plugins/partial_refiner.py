@@ -49,7 +49,7 @@ def _area_ratio(source: "PreparedShape", target: "PreparedShape", given: float) 
     (``PreparedShape.comparable_scale``), clipped to 1: the area ratio both partial refiners use."""
     if given > 0:
         return float(given)
-    return float(min((source.comparable_scale / target.comparable_scale) ** 2, 1.0))
+    return min(source.area_share(target), 1.0)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -52,6 +52,8 @@ def test_area_ratio_from_units(prepared: tuple, cut_pair: tuple) -> None:
     assert 0.6 < f < 0.85
     assert area_ratio(a, b, "none") == 1.0
     assert area_ratio(b, a, "units_always") == 1.0   # a larger source is not shrunk
+    assert f == a.area_share(b) == pytest.approx(1.0 / b.area_share(a))  # the one formula, unclipped
+    assert b.area_share(a) > 1.0 and a.area_share(a) == 1.0
     assert has_boundary(a.mesh) and not has_boundary(b.mesh)
     small = Pipeline(CFG).prepare(Mesh(cut_pair[1].vertices * 0.5, cut_pair[1].faces))
     assert area_ratio(small, b, "units") == 1.0      # closed: a whole shape in other units

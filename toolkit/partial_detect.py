@@ -178,7 +178,7 @@ def partial_evidence(source: PreparedShape, target: PreparedShape, *, max_area_r
         raise PartialMatchingError(f"min_boundary must be a finite number >= 0, got {min_boundary!r}")
     if not (source.scale > 0 and target.scale > 0):
         raise PartialMatchingError(f"shape scales must be positive, got {source.scale!r} and {target.scale!r}")
-    ratio = (source.comparable_scale / target.comparable_scale) ** 2
+    ratio = source.area_share(target)
     genus = (surface_genus(source.mesh), surface_genus(target.mesh))
     (rim_s, share_s), (rim_t, share_t) = _rim(source), _rim(target)
 

@@ -92,7 +92,7 @@ def area_ratio(source: PreparedShape, target: PreparedShape, how: str) -> float:
     if how == "units" and not has_boundary(source.mesh):
         log.info("partial: the source is closed; taken as a whole shape (area ratio 1)")
         return 1.0
-    f = (source.comparable_scale / target.comparable_scale) ** 2
+    f = source.area_share(target)
     if f > 1.0:
         log.info("partial: the source is larger than the target (area ratio %.3f); no rescaling", f)
     return float(min(f, 1.0))

@@ -438,7 +438,7 @@ class Pipeline:
             if self.config["partial"]["weld_cut"]:  # issue 15: handles the other shape lacks cut (hiercorr.welds)
                 with _timed(timings, "weld_cut"):
                     a, b, weld_warnings, cuts = self._cut_welds(a, b)
-            share = (a.comparable_scale / b.comparable_scale) ** 2
+            share = a.area_share(b)
             share = min(share, 1.0 / share)  # the smaller shape's share of the larger's area, either way round
             a, ratio = self._in_target_units(a, b)
         settings = self.config["partial"]

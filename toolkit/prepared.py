@@ -168,6 +168,12 @@ class PreparedShape:
         when set, else :attr:`scale`."""
         return self.area_scale if self.area_scale > 0 else self.scale
 
+    def area_share(self, other: PreparedShape) -> float:
+        """This shape's area over ``other``'s, both by :attr:`comparable_scale` (the noise-robust
+        area in the user's units), unclipped: the one formula the partial mode's detection, its
+        rescaling, its refiners and the pipeline's glued-pair test read."""
+        return float((self.comparable_scale / other.comparable_scale) ** 2)
+
     @property
     def has_orientation(self) -> bool:
         """True when the orientation frames (``directions``, ``normals``) are present."""
