@@ -137,10 +137,10 @@ class HierarchicalMatcher:
         False trusts the matcher's pairs that agree with the others.
     hypothesis_choice : {"size", "margin"}
         Which of the consistency step's grown answers (from the matcher's pairs, from the seeds)
-        is kept: "size" the one with more pairs; "margin" the larger sum of its pairs' margins
-        within the two tolerances (an MSAC score: how many pairs and how well each fits; lower
-        sparse errors, the dense maps no better: for sparse correspondences, ``refine = "none"``;
-        :attr:`hiercorr.consistency.ConsistencyParams.choice`).
+        is kept: "margin" (the default) the larger sum of its pairs' margins within the two
+        tolerances (an MSAC score: how many pairs and how well each fits); "size" the one with
+        more pairs (the rule before the eighteenth session: higher sparse errors, the dense maps
+        no better; :attr:`hiercorr.consistency.ConsistencyParams.choice`).
     """
 
     name: ClassVar[str] = "hierarchical"
@@ -161,7 +161,7 @@ class HierarchicalMatcher:
     trust_geodesic: float = 0.05
     trust_orientation: float = 0.3
     seed_search: bool = True
-    hypothesis_choice: str = "size"
+    hypothesis_choice: str = "margin"
 
     def __post_init__(self) -> None:
         check_float(self.name, "anchor_weight", self.anchor_weight, low=0.0)
@@ -256,7 +256,7 @@ class FlatMatcher:
     trust_geodesic: float = 0.05
     trust_orientation: float = 0.3
     seed_search: bool = True
-    hypothesis_choice: str = "size"
+    hypothesis_choice: str = "margin"
 
     def __post_init__(self) -> None:
         _check_common(self.name, self.leaf_alpha, self.leaf_beta, self.n_candidates,

@@ -141,7 +141,7 @@ def test_a_grown_answer_scores_each_pair_by_its_margins(shape):
 
 
 def test_the_choice_between_hypotheses():
-    """"margin" keeps the answer whose pairs fit better though it is smaller; "size" the larger."""
+    """"margin" (the default) keeps the answer whose pairs fit better though it is smaller; "size" the larger."""
     pairs = np.arange(30)
 
     def grown(n: int, score: float) -> consistency.Grown:
@@ -152,8 +152,10 @@ def test_the_choice_between_hypotheses():
     margin = ConsistencyParams(choice="margin")
     pick = consistency._choose(geo, geo, None, None, [big_loose, small_tight], margin, None)
     assert pick is small_tight
-    pick = consistency._choose(geo, geo, None, None, [big_loose, small_tight], ConsistencyParams(), None)
-    assert pick is big_loose  # the default
+    assert consistency._choose(geo, geo, None, None, [big_loose, small_tight], ConsistencyParams(), None) \
+        is small_tight  # "margin" is the default
+    pick = consistency._choose(geo, geo, None, None, [big_loose, small_tight], ConsistencyParams(choice="size"), None)
+    assert pick is big_loose
     twin = grown(28, 50.0)
     assert consistency._choose(geo, geo, None, None, [small_tight, twin], margin, None) is small_tight
     with pytest.raises(SolverError, match="choice must be one of size, margin, got 'best'"):

@@ -155,10 +155,11 @@ class ConsistencyParams:
         max_geodesic) + (1 - orientation / max_orientation)``, each pair's distortions as the
         step measured them when it trusted it (its consensus against the seeds) or accepted it
         (its re-matching distortions against the pairs before it): an MSAC score (Torr and
-        Zisserman 2000), which counts the pairs and how well each fits. "margin" gives lower
-        sparse errors on every shared and generated set, but the dense maps refined from its
-        pairs are no better, and one shared pair's is worse (docs/calibration.md, "Issue 11,
-        ninth part"): "size" stays the default.
+        Zisserman 2000), which counts the pairs and how well each fits: the default since the
+        eighteenth session, which found the dense maps refined from its pairs as good or better
+        on every set (docs/calibration.md, "Issue 11, ninth part" and "Eighteenth session";
+        the ninth session had found one shared pair's much worse with the refiner of then).
+        "size" is the rule before.
 
     Raises
     ------
@@ -175,7 +176,7 @@ class ConsistencyParams:
     n_descriptor: int = 3
     seeds: bool = True
     quantile: float = 0.5
-    choice: str = "size"
+    choice: str = "margin"
 
     def __post_init__(self) -> None:
         if self.choice not in CHOICES:
