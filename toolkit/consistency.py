@@ -158,8 +158,8 @@ class ConsistencyParams:
         Zisserman 2000), which counts the pairs and how well each fits: the default since the
         eighteenth session, which found the dense maps refined from its pairs as good or better
         on every set (docs/calibration.md, "Issue 11, ninth part" and "Eighteenth session";
-        the ninth session had found one shared pair's much worse with the refiner of then).
-        "size" is the rule before.
+        the ninth session, with the refiner of its day, had found one shared pair's much worse).
+        "size" was the rule before.
 
     Raises
     ------
