@@ -354,17 +354,20 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
                 starts.append(snapped)
             judge = self._judge(source, target, samp_a, samp_b) if len(starts) > 1 or self.orientation_rounds else None
 
-            def run(targets: NDArray[np.int64]) -> tuple[float, NDArray[np.float64], bool, NDArray[np.bool_]]:
-                """One start: consensus, first ZoomOut, orientation rounds; (defect, C, restarted, kept)."""
+            def run(targets: NDArray[np.int64]) -> tuple[float, NDArray[np.float64], bool, NDArray[np.bool_],
+                                                         NDArray[np.float64] | None]:
+                """One start: consensus, first ZoomOut, orientation rounds; (defect, C, restarted, kept,
+                the samples' orientation scores under C, None without a judge)."""
                 fit, keep = self._initial_map(pa, targets, sa.eigenvalues, sb.eigenvalues, phi_a, phi_b, k0)
                 c, images = grow(fit(keep))
-                restarted, defect = False, 0.0
+                restarted, defect, score = False, 0.0, None
                 if judge is not None:
                     judged = judge(images)
-                    defect = judged[0]
+                    defect, score = judged[0], judged[2]
                     if self.orientation_rounds > 0:
-                        c, restarted, defect = self._orientation_rounds(judge, judged, samp_a, c, images, restart, grow)
-                return defect, c, restarted, keep
+                        c, restarted, defect, score = self._orientation_rounds(judge, judged, samp_a, c, images,
+                                                                               restart, grow)
+                return defect, c, restarted, keep, score
 
             workers = min(self.threads, len(starts), os.cpu_count() or 1)
             if workers > 1:  # independent starts, one BLAS thread each: the same bits as one after the other
@@ -372,17 +375,18 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
                     runs = list(pool.map(run, starts))
             else:
                 runs = [run(targets) for targets in starts]
-            best: tuple[float, NDArray[np.float64], bool, NDArray[np.int64], NDArray[np.bool_]] | None = None
-            for targets, (defect, c, restarted, keep) in zip(starts, runs):  # the first smallest defect wins
+            best: tuple[float, NDArray[np.float64], bool, NDArray[np.int64], NDArray[np.bool_],
+                        NDArray[np.float64] | None] | None = None
+            for targets, (defect, c, restarted, keep, score) in zip(starts, runs):  # the first smallest defect wins
                 if len(starts) > 1:
                     log.debug("fmap refiner: start from the %s targets: defect %.3f",
                               "snapped" if targets is snapped else "matcher's", defect)
                 if best is None or defect < best[0]:
-                    best = (defect, c, restarted, targets, keep)
+                    best = (defect, c, restarted, targets, keep, score)
             assert best is not None  # starts is never empty
-            defect, c, restarted, pb, keep = best
-            if self.unmirror and judge is not None:
-                c, flipped = self._unmirror(target, judge, defect, c, samp_b, rows_a, rows_b, grow)
+            defect, c, restarted, pb, keep, score = best
+            if self.unmirror and judge is not None and score is not None:
+                c, flipped = self._unmirror(target, judge, defect, score, c, samp_b, rows_a, rows_b, grow)
                 restarted = restarted or flipped
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
             out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
@@ -428,14 +432,14 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
                             restart: Callable[[NDArray[np.int64], NDArray[np.bool_], int],
                                               tuple[NDArray[np.float64], NDArray[np.int64]]],
                             finish: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.int64]]]
-                            ) -> tuple[NDArray[np.float64], bool, float]:
+                            ) -> tuple[NDArray[np.float64], bool, float, NDArray[np.float64]]:
         """Restart ZoomOut from the part of the map that keeps the orientation (and, with
         ``mirror_restarts``, from the part that reverses it), and keep a restart when it lowers
         the map's defect (``judge``; ``judged`` is the current map's), judged on the samples
         (``images``: each source sample's target sample). The restarts are compared at
         ``restart_judge_k`` (``restart``); the best is grown to the final size (``finish``) and
         judged again against the current map. Return the functional map, whether a restart
-        replaced it, and its defect."""
+        replaced it, its defect and the samples' orientation scores under it."""
         defect, reversed_now, score = judged
         restarted = False
         for _ in range(self.orientation_rounds):
@@ -465,11 +469,11 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
                 break
             defect, reversed_now, score, c, images = best
             restarted = True
-        return c, restarted, defect
+        return c, restarted, defect, score
 
     def _unmirror(self, target: "PreparedShape",
                   judge: Callable[[NDArray[np.int64]], tuple[float, float, NDArray[np.float64]]], defect: float,
-                  c: NDArray[np.float64], samples_b: NDArray[np.int64], rows_a: NDArray[np.float64],
+                  score: NDArray[np.float64], c: NDArray[np.float64], samples_b: NDArray[np.int64], rows_a: NDArray[np.float64],
                   rows_b: NDArray[np.float64],
                   grow: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.int64]]]
                   ) -> tuple[NDArray[np.float64], bool]:
@@ -479,12 +483,12 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         grown again by ZoomOut. Kept when the reflection is clean (score >= ``unmirror_score``,
         signature error <= ``unmirror_signature``),
         the new map keeps most samples' orientation and its defect is at most
-        ``unmirror_tolerance`` above the mirror's. Return the functional map and whether it
-        changed."""
-        at = pointwise_map(c, rows_a, rows_b, self.adjoint)  # positions in the target samples
-        reversed_now = float(np.mean(judge(samples_b[at])[2] < 0))
+        ``unmirror_tolerance`` above the mirror's (``defect`` and ``score``: the judge's of ``c``).
+        Return the functional map and whether it changed."""
+        reversed_now = float(np.mean(score < 0))
         if reversed_now <= 0.5:
             return c, False
+        at = pointwise_map(c, rows_a, rows_b, self.adjoint)  # positions in the target samples
         k = min(self.k_final, rows_a.shape[1], rows_b.shape[1])
         xb = target.mesh.vertices
         nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
@@ -502,11 +506,11 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
             return c, False
         k0 = min(self.unmirror_k, k)
         new_c, images = grow(functional_map_from_pointwise(rows_a[:, :k0], rows_b[refl.images[at], :k0]))
-        new_defect, _, score = judge(images)
-        kept = float(np.mean(score < 0)) < 0.5 and new_defect <= defect + self.unmirror_tolerance
+        new_defect, _, new_score = judge(images)
+        kept = float(np.mean(new_score < 0)) < 0.5 and new_defect <= defect + self.unmirror_tolerance
         (log.info if kept else log.warning)(
             "fmap refiner: the map reverses %.2f of the samples; through the target's reflection (score %.3f) it "
-            "reverses %.2f, defect %.3f -> %.3f: %s", reversed_now, refl.score, float(np.mean(score < 0)), defect,
+            "reverses %.2f, defect %.3f -> %.3f: %s", reversed_now, refl.score, float(np.mean(new_score < 0)), defect,
             new_defect, "turned direct" if kept else "the mirror image kept (the turned map was worse)")
         return (new_c, True) if kept else (c, False)
 

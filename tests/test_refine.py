@@ -501,10 +501,11 @@ def test_mirror_restarts_prefer_a_clean_mirror_map_to_one_half_on_each_side():
         tried.clear()
         ref = FunctionalMapRefiner(mirror_restarts=mirror, restart_k=(4,))
         judge = ref._judge(shape, shape, samples, samples)
-        c, restarted, defect = ref._orientation_rounds(judge, judge(mixed), samples, np.full((80, 80), 2.0), mixed,
-                                                       restart, finish)
+        c, restarted, defect, score = ref._orientation_rounds(judge, judge(mixed), samples, np.full((80, 80), 2.0),
+                                                              mixed, restart, finish)
         assert restarted is mirror and any(tried) is mirror
         assert defect == (judge(twin[samples])[0] if mirror else judge(mixed)[0])
+        assert np.array_equal(score, judge(twin[samples] if mirror else mixed)[2])  # the kept map's own scores
         assert c[0, 0] == (1.0 if mirror else 2.0)
 
 
