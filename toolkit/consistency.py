@@ -485,18 +485,19 @@ def _descriptor_distances(ds: NDArray[np.float64], dt: NDArray[np.float64], scal
 def _candidates(d: NDArray[np.float64], s: NDArray[np.int64], t: NDArray[np.int64],
                 n_descriptor: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
     """The matcher's pairs (prior 1) and each source keypoint's nearest targets by descriptor
-    (prior ``exp(-distance / scale) / 2``; ``d`` from :func:`_descriptor_distances`)."""
-    pairs = {(int(a), int(b)): 1.0 for a, b in zip(s, t)}
+    (prior ``exp(-distance / scale) / 2``; ``d`` from :func:`_descriptor_distances`), in the
+    order of (source, target); a pair that is both keeps the matcher's prior."""
+    n_t = max(d.shape[1], int(t.max()) + 1 if t.size else 0)
+    cs, ct, prior = s, t, np.ones(s.size)
     if n_descriptor > 0 and d.shape[0] and d.shape[1]:
         k = min(int(n_descriptor), d.shape[1])
         near = np.argsort(d, axis=1, kind="stable")[:, :k]
-        for i in range(d.shape[0]):
-            for j in near[i]:
-                pairs.setdefault((i, int(j)), 0.5 * float(np.exp(-d[i, j])))
-    keys = sorted(pairs)
-    cs = np.array([a for a, _ in keys], dtype=np.int64)
-    ct = np.array([b for _, b in keys], dtype=np.int64)
-    return cs, ct, np.array([pairs[k] for k in keys])
+        rows = np.repeat(np.arange(d.shape[0], dtype=np.int64), k)
+        cols = near.ravel().astype(np.int64)
+        cs, ct = np.concatenate([s, rows]), np.concatenate([t, cols])
+        prior = np.concatenate([prior, 0.5 * np.exp(-d[rows, cols])])
+    code, first = np.unique(cs * n_t + ct, return_index=True)  # sorted pairs, each one's first entry
+    return code // n_t, code % n_t, prior[first]
 
 
 def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, frames_t: Frames | None,
