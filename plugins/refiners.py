@@ -106,6 +106,49 @@ class SpectralRefinerParameters:
         return owner
 
 
+@dataclass(frozen=True, eq=False)
+class _Judge:
+    """The defect of a map of the source samples (each one's target vertex): ``judge(m) ->
+    (defect, share of samples on the minority orientation, orientation scores)``. The defect is
+    that share plus the share of target samples no image comes near
+    (:func:`hiercorr.fmap.uncovered_share`); with ``mirror_restarts`` the minority orientation is
+    ``min(reversed, 1 - reversed)``, else the reversed share. The shapes' vertices and outward
+    normals are kept for the refiner's later steps (the unmirror check reads the target's).
+
+    Attributes
+    ----------
+    source, target : (n_a, 3), (n_b, 3) float64
+        The working meshes' vertices.
+    source_normals, target_normals : (n_a, 3), (n_b, 3) float64
+        Their outward unit normals.
+    samples, samples_b : (s_a,), (s_b,) int64
+        The source's and the target's samples.
+    source_side : ((s_a, k) int64, (s_a, k (k - 1) / 2) float64)
+        :func:`hiercorr.orientation.sample_triangles` of the source samples (the same for every map).
+    spacing : float
+        :func:`hiercorr.fmap.sample_spacing` of the target samples.
+    mirror_restarts : bool
+    """
+
+    source: NDArray[np.float64]
+    source_normals: NDArray[np.float64]
+    target: NDArray[np.float64]
+    target_normals: NDArray[np.float64]
+    samples: NDArray[np.int64]
+    samples_b: NDArray[np.int64]
+    source_side: tuple[NDArray[np.int64], NDArray[np.float64]]
+    spacing: float
+    mirror_restarts: bool
+
+    def __call__(self, m: NDArray[np.int64]) -> tuple[float, float, NDArray[np.float64]]:
+        score = map_orientation(self.source, self.source_normals, self.target, self.target_normals, self.samples, m,
+                                source_side=self.source_side)
+        wrong = float(np.mean(score < 0))
+        if self.mirror_restarts:
+            wrong = min(wrong, 1.0 - wrong)
+        return wrong + uncovered_share(self.target, self.samples_b, m, self.spacing), wrong, score
+
+
 @dataclass(frozen=True, kw_only=True)
 class NoRefiner:
     """No refinement: the paper's sparse correspondences only (``MatchResult.dense`` is None)."""
@@ -405,28 +448,15 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         return out
 
     def _judge(self, source: "PreparedShape", target: "PreparedShape", samples: NDArray[np.int64],
-               samples_b: NDArray[np.int64]) -> Callable[[NDArray[np.int64]], tuple[float, float, NDArray[np.float64]]]:
-        """The defect of a map of the source samples (each one's target vertex): ``m -> (defect,
-        share of samples on the minority orientation, orientation scores)``. The defect is that
-        share plus the share of target samples no image comes near
-        (:func:`hiercorr.fmap.uncovered_share`); with ``mirror_restarts`` the minority orientation
-        is ``min(reversed, 1 - reversed)``, else the reversed share."""
+               samples_b: NDArray[np.int64]) -> "_Judge":
+        """The judge of this pair's maps of the source samples (:class:`_Judge`)."""
         xa, xb = source.mesh.vertices, target.mesh.vertices
         na = source.mesh.vertex_normals * outward_sign(xa, source.mesh.faces)
         nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
-        source_side = sample_triangles(xa, na, samples)  # the same samples for every map judged
-        spacing = sample_spacing(xb, samples_b)
+        return _Judge(xa, na, xb, nb, samples, samples_b, sample_triangles(xa, na, samples),
+                      sample_spacing(xb, samples_b), self.mirror_restarts)
 
-        def judge(m: NDArray[np.int64]) -> tuple[float, float, NDArray[np.float64]]:
-            score = map_orientation(xa, na, xb, nb, samples, m, source_side=source_side)
-            wrong = float(np.mean(score < 0))
-            if self.mirror_restarts:
-                wrong = min(wrong, 1.0 - wrong)
-            return wrong + uncovered_share(xb, samples_b, m, spacing), wrong, score
-
-        return judge
-
-    def _orientation_rounds(self, judge: Callable[[NDArray[np.int64]], tuple[float, float, NDArray[np.float64]]],
+    def _orientation_rounds(self, judge: "_Judge",
                             judged: tuple[float, float, NDArray[np.float64]], samples: NDArray[np.int64],
                             c: NDArray[np.float64], images: NDArray[np.int64],
                             restart: Callable[[NDArray[np.int64], NDArray[np.bool_], int],
@@ -472,7 +502,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
         return c, restarted, defect, score
 
     def _unmirror(self, target: "PreparedShape",
-                  judge: Callable[[NDArray[np.int64]], tuple[float, float, NDArray[np.float64]]], defect: float,
+                  judge: "_Judge", defect: float,
                   score: NDArray[np.float64], c: NDArray[np.float64], samples_b: NDArray[np.int64], rows_a: NDArray[np.float64],
                   rows_b: NDArray[np.float64],
                   grow: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.int64]]]
@@ -490,8 +520,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
             return c, False
         at = pointwise_map(c, rows_a, rows_b, self.adjoint)  # positions in the target samples
         k = min(self.k_final, rows_a.shape[1], rows_b.shape[1])
-        xb = target.mesh.vertices
-        nb = target.mesh.vertex_normals * outward_sign(xb, target.mesh.faces)
+        xb, nb = judge.target, judge.target_normals
         try:  # once per target (a template met by many sources): kept beside its refine basis
             refl = target.basis.memo(target, ("reflection", self.sample, k), lambda: reflection_map(
                 xb, nb, samples_b, rows_b[:, :k], target.refine_spectrum.eigenvalues, k_final=min(40, k)))
