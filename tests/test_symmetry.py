@@ -28,9 +28,15 @@ def ellipsoid():
     return x, normals, samples, spectrum.eigenvectors[samples], spectrum.eigenvalues, twin
 
 
-def test_the_reflection_of_a_shape_symmetric_under_one_plane_is_found(ellipsoid):
+@pytest.fixture(scope="module")
+def ellipsoid_reflection(ellipsoid):
+    """The ellipsoid's reflection, searched once for the tests that read it."""
+    return reflection_map(*ellipsoid[:5])
+
+
+def test_the_reflection_of_a_shape_symmetric_under_one_plane_is_found(ellipsoid, ellipsoid_reflection):
     x, normals, samples, rows, lam, twin = ellipsoid
-    refl = reflection_map(x, normals, samples, rows, lam)
+    refl = ellipsoid_reflection
     assert refl.reversed_share > 0.9 and refl.uncovered < 0.1 and refl.score > 0.8
     assert refl.signature_error < 0.05  # the refiner's unmirror_signature
     err = np.linalg.norm(x[samples[refl.images]] - x[twin[samples]], axis=1)
@@ -40,7 +46,7 @@ def test_the_reflection_of_a_shape_symmetric_under_one_plane_is_found(ellipsoid)
     assert np.array_equal(again.images, refl.images)  # deterministic
 
 
-def test_a_shape_without_a_reflection_is_told_by_its_signature_error(ellipsoid):
+def test_a_shape_without_a_reflection_is_told_by_its_signature_error(ellipsoid_reflection):
     """A blob with bumps in general position still has an orientation-reversing self-map that
     covers it (its score is high), but not one that keeps the heat kernel signature."""
     from hiercorr.mesh import Mesh
@@ -56,7 +62,7 @@ def test_a_shape_without_a_reflection_is_told_by_its_signature_error(ellipsoid):
     samples = grid_sample(v, 600)
     spectrum = eigenpairs(v, f, 41)
     refl = reflection_map(v, normals, samples, spectrum.eigenvectors[samples], spectrum.eigenvalues)
-    sym = reflection_map(*ellipsoid[:5])
+    sym = ellipsoid_reflection
     assert refl.score > 0.8  # orientation and coverage alone would call it a reflection
     assert refl.signature_error > 0.1 > 0.05 > sym.signature_error  # the refiner's unmirror_signature
 
