@@ -74,10 +74,16 @@ def test_a_glued_whole_pair_is_refined_on_the_cut_meshes() -> None:
     assert not any(w.startswith("glued pair") for w in old.warnings)
     np.testing.assert_array_equal(new.keypoint_pairs, old.keypoint_pairs)  # the matching is the same
     assert _dense_error(new, null) < _dense_error(old, null)
-    # a ratio no pair reaches keeps the old refinement, to the bit
-    strict = Pipeline({**SMALL, "partial": {"glued_whole_ratio": 1.0}}).match(a, b)
-    if not any(w.startswith("glued pair") for w in strict.warnings):
-        np.testing.assert_array_equal(strict.dense, old.dense)
+    assert any(w.startswith("the matcher's pairs kept unfiltered") for w in new.warnings)
+    # "still whole" is read two ways (docs/calibration.md, "Nineteenth session"): for the refiner
+    # the source keeps at least glued_whole_ratio of the target's area, a closed source (or a larger
+    # one) counting as keeping all of it, ...
+    strict = Pipeline({**SMALL, "partial": {"glued_whole_ratio": 1.0}})
+    for x, y in ((a, b), (b, a)):  # the glued shape has 1.002 of the null shape's area
+        out = strict.match(x, y)
+        assert any(w.startswith("glued pair refined as a whole shape") for w in out.warnings)
+        # ... for the partial filter the smaller shape keeps that much of the larger's (0.998 < 1: filtered)
+        assert not any(w.startswith("the matcher's pairs kept unfiltered") for w in out.warnings)
 
 
 def test_a_glued_target_is_cut_too() -> None:
@@ -89,12 +95,34 @@ def test_a_glued_target_is_cut_too() -> None:
     assert back.dense.shape == (null.n_vertices,) and back.dense.max() < glued.n_vertices
 
 
+def test_a_glued_target_is_matched_the_other_way_and_turned_back() -> None:
+    """[partial] swap_glued: the glued shape as the source (the direction the glued pipeline is
+    made for), the answer turned back (hiercorr.swap); the same pairs as that match, reversed."""
+    null, glued = _wolf_topology(3)
+    pipe = Pipeline({**SMALL, "partial": {"swap_glued": True}})
+    a, b = pipe.prepare(null), pipe.prepare(glued)
+    back, fwd = pipe.match(a, b), pipe.match(b, a)
+    assert back.swapped and not fwd.swapped and back.partial
+    assert back.warnings[0].startswith("the target has 4 handles the source lacks (genus 0 and 4")
+    np.testing.assert_array_equal(np.asarray(back.keypoint_pairs), np.asarray(fwd.keypoint_pairs)[:, ::-1])
+    assert back.dense.shape == (null.n_vertices,) and back.dense.max() < glued.n_vertices
+    asis = Pipeline({**SMALL, "partial": {"swap_glued": False}}).match(a, b)
+    assert not asis.swapped
+
+    def error(result) -> float:  # the topology transformation keeps the null shape's vertex ids
+        return evaluate_dense(glued, result.dense, np.arange(null.n_vertices), sample=300).mean_error_normalized
+
+    assert error(back) < error(asis)  # 0.0036 against 0.0047
+
+
 def test_glued_settings_are_validated() -> None:
     assert Pipeline().config["partial"]["glued_whole_ratio"] == GLUED_WHOLE_RATIO
     with pytest.raises(ConfigError, match="glued_refiner"):
         Pipeline({"partial": {"glued_refiner": 3}})
     with pytest.raises(ConfigError, match="glued_whole_ratio"):
         Pipeline({"partial": {"glued_whole_ratio": 1.5}})
+    with pytest.raises(ConfigError, match="swap_glued"):
+        Pipeline({"partial": {"swap_glued": "yes"}})
     with pytest.raises(ConfigError):
         Pipeline({"partial": {"glued_refiner": "no_such_refiner"}})
     with pytest.raises(ConfigError, match="glued_snap_radius"):

@@ -181,6 +181,7 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_bool(owner, "rescale_descriptors", out["rescale_descriptors"])
         check_bool(owner, "weld_cut", out["weld_cut"])
         check_bool(owner, "swap", out["swap"])
+        check_bool(owner, "swap_glued", out["swap_glued"])
         check_bool(owner, "glued_whole_filter", out["glued_whole_filter"])
         from .partial_scale import AREA_RATIO_SOURCES
 

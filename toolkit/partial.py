@@ -466,7 +466,7 @@ PARTIAL_DEFAULTS: dict[str, object] = {
     "descriptor_candidates": 5, "grow_candidates": 10, "n_cores": 1, "orientation": True, "border_radius": 0.05, "min_trust": 0.5,
     "area_ratio": "units", "rescale_descriptors": True, "refiner": "partial_geodesic", "weld_cut": True,
     "glued_refiner": "fmap", "glued_whole_ratio": GLUED_WHOLE_RATIO, "glued_snap_radius": 0.0,
-    "glued_whole_filter": False, "swap": True, "part_matcher": "flat", "local_band": LOCAL_BAND,
+    "glued_whole_filter": False, "swap": True, "swap_glued": True, "part_matcher": "flat", "local_band": LOCAL_BAND,
     "local_band_ratio": LOCAL_BAND_RATIO,
 }
 """The ``[partial]`` config section (docs/paper-reading.md, "Issue 15", has the experiments):
@@ -499,7 +499,8 @@ be a part (an area ratio below 1; ``""`` keeps ``[refine]``); ``weld_cut``, cut 
 one shape has and the other lacks (glued contacts, :mod:`hiercorr.welds`) before its keypoint
 distances and tree are used (false: the fifth session's mode; docs/paper-reading.md, "Issue 15,
 sixth session"); ``glued_refiner``, the refiner plugin run on a glued pair that is still a whole
-shape (it keeps at least ``glued_whole_ratio`` of the target's area) on the meshes with those
+shape (it keeps at least ``glued_whole_ratio`` of the target's area, a closed or a larger source
+counting as keeping all of it, as ``area_ratio = "units"`` reads it) on the meshes with those
 handles cut, each with its own eigenpairs (:mod:`hiercorr.weld_basis`; ``""``: the eleventh
 session's choice, ``refiner`` when the area ratio is below 1, else ``[refine]`` on the glued mesh);
 ``glued_snap_radius``, that refiner's ``snap_radius`` (seed snapping by WKS, which a cut band's
@@ -511,7 +512,12 @@ keeps the matcher's own pairs, whose consistency step already judged them (true:
 session's; docs/calibration.md, "Fifteenth session"); ``swap``, with ``enabled = "auto"`` or ``true``, a target
 that looks like a part of the source (:func:`hiercorr.partial_detect.partial_evidence`) is
 matched the other way and the answer turned back (:mod:`hiercorr.swap`; false: matched as
-given, with a warning under ``"auto"``); ``part_matcher``, the matcher plugin of a source
+given, with a warning under ``"auto"``); ``swap_glued``, under ``enabled = "auto"`` or ``true``, a
+target with more handles than the source (glued contacts on the target; a source that is no
+part) is matched the other way, the glued shape as the source as the glued pipeline expects, and
+the answer turned back the same way (false: matched as given, the eighteenth session's; TOPKIDS
+matched kid00 -> kidNN: dense 0.200 -> 0.105, docs/benchmarks.md, "Nineteenth session");
+``part_matcher``, the matcher plugin of a source
 that is a part of the target in partial mode (``"flat"``: one IQP over all keypoints, since
 the part's decomposition tree does not follow the whole's; ``""``: ``[matching]``, the eleventh
 session's; docs/calibration.md, "Twelfth session"); ``local_band``, a part in partial mode is

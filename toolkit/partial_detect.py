@@ -210,6 +210,10 @@ class PartialDecision:
     swap : bool
         The target is a part of the source: the two are matched the other way in partial mode
         and the answer turned back (:mod:`hiercorr.swap`); ``notes[0]`` says so.
+    swap_glued : bool
+        The target has handles the source lacks (glued contacts on the target): the two are
+        matched the other way, as :func:`decide_partial` decides for them, and the answer turned
+        back (``[partial] swap_glued``); ``notes[0]`` says so.
     source_is_part : bool
         The source is a part of the target (:attr:`PartialEvidence.source_is_part`): matched by
         ``[partial] part_matcher`` in partial mode.
@@ -219,6 +223,7 @@ class PartialDecision:
     notes: tuple[str, ...] = ()
     swap: bool = False
     source_is_part: bool = False
+    swap_glued: bool = False
 
 
 def decide_partial(source: PreparedShape, target: PreparedShape, settings: Mapping[str, Any]) -> PartialDecision:
@@ -226,12 +231,14 @@ def decide_partial(source: PreparedShape, target: PreparedShape, settings: Mappi
 
     ``enabled = false``: never; ``true``: always (and a part given as the target still swapped
     when ``swap``); ``"auto"``: where :func:`partial_evidence` finds a part or glued contacts.
+    With ``swap_glued``, under ``true`` or ``"auto"``, a target with more handles than the
+    source (glued contacts on the target) and a source that is no part is matched the other way.
 
     Parameters
     ----------
     source, target : PreparedShape
     settings : mapping
-        ``enabled``, ``swap``, ``part_matcher`` and the ``auto_*`` thresholds
+        ``enabled``, ``swap``, ``swap_glued``, ``part_matcher`` and the ``auto_*`` thresholds
         (:data:`hiercorr.partial.PARTIAL_DEFAULTS`).
 
     Returns
@@ -244,6 +251,12 @@ def decide_partial(source: PreparedShape, target: PreparedShape, settings: Mappi
                           cut_ratio=settings["auto_cut_ratio"], min_rim_share=settings["auto_rim_share"],
                           min_boundary=settings["auto_boundary"])
     swap = bool(settings["swap"] and ev.target_is_part)
+    if settings["swap_glued"] and ev.genus[1] > ev.genus[0] and not ev.source_is_part:
+        return PartialDecision(True, (f"the target has {ev.genus[1] - ev.genus[0]} handles the source lacks (genus "
+                                      f"{ev.genus[0]} and {ev.genus[1]}: glued contacts on the target): matched the "
+                                      "other way (the glued shape as the source) and the answer turned back; "
+                                      "dense_outside flags the source vertices no target vertex reached ([partial] "
+                                      "swap_glued = false turns this off)",), swap_glued=True)
     if settings["enabled"] is True and not swap:  # the mode asked for: on, whatever the evidence
         return PartialDecision(True, source_is_part=ev.source_is_part)
     if ev.partial:

@@ -395,8 +395,9 @@ class Pipeline:
     def match(self, source: MeshLike, target: MeshLike) -> MatchResult:
         """Find correspondences from ``source`` (the transformed shape) to ``target`` (the null
         shape). With ``[partial] enabled = "auto"`` the partial mode runs where the pair needs
-        it, and a target that looks like a part of the source is matched the other way and the
-        answer turned back (``[partial] swap``; :attr:`MatchResult.swapped`).
+        it, and a target that looks like a part of the source (``[partial] swap``), or that has
+        handles the source lacks (glued contacts on the target, ``[partial] swap_glued``), is
+        matched the other way and the answer turned back (:attr:`MatchResult.swapped`).
 
         Parameters
         ----------
@@ -424,6 +425,13 @@ class Pipeline:
             for w in plan.notes:
                 log.warning("%s", w)
             return turn_back(self._match_prepared(b, a, True, [], timings, part=True), a.original, plan.notes[0])
+        if plan.swap_glued:  # glued contacts on the target: matched with the glued shape as the source
+            from .swap import turn_back
+
+            log.warning("%s", plan.notes[0])
+            back = decide_partial(b, a, {**self.config["partial"], "swap": False, "swap_glued": False})
+            return turn_back(self._match_prepared(b, a, back.partial, list(back.notes), timings,
+                                                  part=back.source_is_part), a.original, plan.notes[0])
         return self._match_prepared(a, b, plan.partial, list(plan.notes), timings, part=plan.source_is_part)
 
     def _match_prepared(self, a: PreparedShape, b: PreparedShape, partial: bool, notes: list[str],

@@ -8,6 +8,11 @@ user's order: the keypoint pairs flipped, and a dense map of every vertex of the
 source) to the part vertex whose image lies nearest it. Source vertices outside the part's image
 have no counterpart; they go to the part vertex whose image is nearest (the part's rim) and are
 listed in :attr:`hiercorr.MatchResult.dense_outside`.
+
+A glued target (``[partial] swap_glued``: the target has handles the source lacks) is turned the
+same way: the glued pipeline (weld cuts, the glued refiner) is made and measured for the glued
+shape as the source, the SHREC'16 direction, and matching the other way round was twice as far
+off on TOPKIDS (docs/benchmarks.md, "Nineteenth session").
 """
 
 from __future__ import annotations
@@ -56,13 +61,13 @@ def inverse_dense(whole: Mesh, images: NDArray[np.int64], *,
 
 
 def turn_back(reverse: MatchResult, source: Mesh, note: str) -> MatchResult:
-    """The result of matching the part (the user's target) to the whole (the user's source),
-    in the user's order.
+    """The result of matching the part, or the glued shape (the user's target), to the whole
+    (the user's source), in the user's order.
 
     Parameters
     ----------
     reverse : MatchResult
-        ``match(target, source)`` in partial mode.
+        ``match(target, source)`` (in partial mode).
     source : Mesh
         The user's source (the whole), original mesh.
     note : str
