@@ -87,10 +87,12 @@ def test_a_glued_whole_pair_is_refined_on_the_cut_meshes() -> None:
 
 
 def test_a_glued_target_is_cut_too() -> None:
+    """Matched as given ([partial] swap_glued = false): the weld cuts are made on the target."""
     null, glued = _wolf_topology(3)
-    pipe = Pipeline(SMALL)
+    pipe = Pipeline({**SMALL, "partial": {"swap_glued": False}})
     a, b = pipe.prepare(null), pipe.prepare(glued)
     back = pipe.match(a, b)
+    assert not back.swapped and any(w.startswith("target: 4 handles") for w in back.warnings)
     assert any(w.startswith("glued pair refined as a whole shape") for w in back.warnings)
     assert back.dense.shape == (null.n_vertices,) and back.dense.max() < glued.n_vertices
 
