@@ -419,19 +419,17 @@ class Pipeline:
             from .partial_detect import decide_partial
 
             plan = decide_partial(a, b, self.config["partial"])
-        if plan.swap:  # the part given as the target: matched as the source, the answer turned back
+        if plan.swap or plan.swap_glued:  # matched the other way, the answer turned back
             from .swap import turn_back
 
             for w in plan.notes:
                 log.warning("%s", w)
-            return turn_back(self._match_prepared(b, a, True, [], timings, part=True), a.original, plan.notes[0])
-        if plan.swap_glued:  # glued contacts on the target: matched with the glued shape as the source
-            from .swap import turn_back
-
-            log.warning("%s", plan.notes[0])
-            back = decide_partial(b, a, {**self.config["partial"], "swap": False, "swap_glued": False})
-            return turn_back(self._match_prepared(b, a, back.partial, list(back.notes), timings,
-                                                  part=back.source_is_part), a.original, plan.notes[0])
+            if plan.swap:  # the part given as the target: matched as the source, in partial mode
+                partial, notes, part = True, [], True
+            else:  # glued contacts on the target: the glued shape as the source, as decided for that order
+                back = decide_partial(b, a, {**self.config["partial"], "swap": False, "swap_glued": False})
+                partial, notes, part = back.partial, list(back.notes), back.source_is_part
+            return turn_back(self._match_prepared(b, a, partial, notes, timings, part=part), a.original, plan.notes[0])
         return self._match_prepared(a, b, plan.partial, list(plan.notes), timings, part=plan.source_is_part)
 
     def _match_prepared(self, a: PreparedShape, b: PreparedShape, partial: bool, notes: list[str],
