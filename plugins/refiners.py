@@ -429,7 +429,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
             assert best is not None  # starts is never empty
             defect, c, restarted, pb, keep, score = best
             if self.unmirror and judge is not None and score is not None:
-                c, flipped = self._unmirror(target, judge, defect, score, c, samp_b, rows_a, rows_b, grow)
+                c, flipped = self._unmirror(target, judge, defect, score, c, rows_a, rows_b, grow)
                 restarted = restarted or flipped
             cand = candidate_lists(target.mesh.vertices, samp_b, self.n_cells)
             out = sampled_pointwise_map(c, phi_a, phi_b, samp_b, cand, self.adjoint)
@@ -503,7 +503,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
 
     def _unmirror(self, target: "PreparedShape",
                   judge: "_Judge", defect: float,
-                  score: NDArray[np.float64], c: NDArray[np.float64], samples_b: NDArray[np.int64], rows_a: NDArray[np.float64],
+                  score: NDArray[np.float64], c: NDArray[np.float64], rows_a: NDArray[np.float64],
                   rows_b: NDArray[np.float64],
                   grow: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.int64]]]
                   ) -> tuple[NDArray[np.float64], bool]:
@@ -520,7 +520,7 @@ class FunctionalMapRefiner(SpectralRefinerParameters):
             return c, False
         at = pointwise_map(c, rows_a, rows_b, self.adjoint)  # positions in the target samples
         k = min(self.k_final, rows_a.shape[1], rows_b.shape[1])
-        xb, nb = judge.target, judge.target_normals
+        xb, nb, samples_b = judge.target, judge.target_normals, judge.samples_b
         try:  # once per target (a template met by many sources): kept beside its refine basis
             refl = target.basis.memo(target, ("reflection", self.sample, k), lambda: reflection_map(
                 xb, nb, samples_b, rows_b[:, :k], target.refine_spectrum.eigenvalues, k_final=min(40, k)))
