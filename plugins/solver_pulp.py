@@ -348,10 +348,13 @@ class PulpSolver:
         return solver, "cbc"
 
     def _done(self, problem: IQPProblem, x: NDArray[np.int64], status: str, path: str, message: str,
-              start: float) -> IQPSolution:
+              start: float, value: float | None = None) -> IQPSolution:
+        """The answer ``x``; ``value``: its objective when the path already computed it (the
+        branch and bound's, over the same weights), else :meth:`IQPProblem.objective`."""
         n, m = problem.shape
         log.debug("IQP %dx%d closed by %s (%s): %s", n, m, path, status, message)
-        return IQPSolution(assignment=x, objective=problem.objective(x), status=status,  # type: ignore[arg-type]
+        objective = problem.objective(x) if value is None else float(value)
+        return IQPSolution(assignment=x, objective=objective, status=status,  # type: ignore[arg-type]
                            solver=self.name, seconds=time.perf_counter() - start, message=f"{path}: {message}")
 
     def solve(self, problem: IQPProblem) -> IQPSolution:
@@ -371,9 +374,9 @@ class PulpSolver:
             return self._done(problem, warm, "optimal", "trivial", "no quadratic term: linear assignment is exact",
                               start)
         if math.perm(m, n) <= self.enumerate_below:
-            best, _ = enumerate_optimum(problem.linear, problem.pair_tensor(), allowed)
+            best, best_value = enumerate_optimum(problem.linear, problem.pair_tensor(), allowed)
             return self._done(problem, best, "optimal", "trivial",
-                              f"all {math.perm(m, n)} assignments evaluated", start)
+                              f"all {math.perm(m, n)} assignments evaluated", start, best_value)
         space = pair_space(problem)
         sel, value = local_search(space, space.index(warm))
         nodes = 0
@@ -384,16 +387,17 @@ class PulpSolver:
             if res.proven:
                 return self._done(problem, space.cols[sel], "optimal", "presolve",
                                   f"branch and bound proved the optimum in {res.nodes} nodes "
-                                  f"({space.size} pairs)", start)
+                                  f"({space.size} pairs)", start, res.value)
             if res.stopped_by == "time":
                 return self._done(problem, space.cols[sel], "feasible", "presolve",
                                   f"time limit of {self.time_limit:g} s reached in the presolve branch and "
-                                  f"bound after {res.nodes} nodes; best incumbent, optimality not proven", start)
+                                  f"bound after {res.nodes} nodes; best incumbent, optimality not proven", start,
+                                  res.value)
             if not self.ilp_after_presolve:
                 return self._done(problem, space.cols[sel], "feasible", "presolve",
                                   f"node budget of {self.presolve_nodes} reached in the presolve branch and "
                                   f"bound; best incumbent (the same on any machine), optimality not proven",
-                                  start)
+                                  start, res.value)
         return self._solve_ilp(problem, space, sel, value, nodes, start, deadline)
 
     def _solve_ilp(self, problem: IQPProblem, space: PairSpace, sel: NDArray[np.int64], value: float,

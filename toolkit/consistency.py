@@ -607,17 +607,18 @@ def _grow(gs: NDArray[np.float64], gt: NDArray[np.float64], frames_s: Frames | N
     score = _margins(geo[trust], ori[trust], params)
     # the matcher's trusted pairs first (in their order), then the seeds it did not find
     seed_s, seed_t = seed_s[trust], seed_t[trust]
-    seeds = {(int(a), int(b)) for a, b in zip(seed_s, seed_t)}
-    found = {(int(a), int(b)) for a, b in zip(s, t)}
-    in_order = np.array([(int(a), int(b)) in seeds for a, b in zip(s, t)], dtype=bool)
-    extra = np.array([(int(a), int(b)) not in found for a, b in zip(seed_s, seed_t)], dtype=bool)
+    n_t = gt.shape[0]  # a pair as one integer code, to compare the two lists of pairs
+    seed_codes, found_codes = seed_s * n_t + seed_t, s * n_t + t
+    in_order = np.isin(found_codes, seed_codes)
+    extra = ~np.isin(seed_codes, found_codes)
     out_s = np.concatenate([s[in_order], seed_s[extra]])
     out_t = np.concatenate([t[in_order], seed_t[extra]])
     n_kept = int(in_order.sum())
     cost = np.zeros(out_s.size)
+    free_s, free_t = np.ones(gs.shape[0], dtype=bool), np.ones(n_t, dtype=bool)
     for _ in range(params.rounds):
-        rows = np.setdiff1d(np.arange(gs.shape[0]), out_s)
-        cols = np.setdiff1d(np.arange(gt.shape[0]), out_t)
+        free_s[out_s], free_t[out_t] = False, False
+        rows, cols = np.flatnonzero(free_s), np.flatnonzero(free_t)  # the unmatched keypoints, ascending
         if rows.size == 0 or cols.size == 0:
             break
         g, o = rematch_costs(gs, gt, frames_s, frames_t, rows, cols, out_s, out_t, params.n_near, triples=tab)
