@@ -15,7 +15,7 @@ from threadpoolctl import ThreadpoolController
 from hiercorr.consistency import CHOICES, ConsistencyParams, Tables
 from hiercorr.hookspecs import hookimpl
 from hiercorr.matching import Frames, MatchWeights, match_flat, match_trees
-from hiercorr.params import check_bool, check_choice, check_float, check_int
+from hiercorr.params import check_bool, check_bool_or_auto, check_choice, check_float, check_int
 from hiercorr.results import KeypointMatches
 
 if TYPE_CHECKING:
@@ -61,14 +61,15 @@ def _triples(source: "PreparedShape", target: "PreparedShape") -> Tables | None:
     return None if a is None or b is None else (a, b)
 
 
-def _consistency(on: bool, trust_geodesic: float, trust_orientation: float,
-                 seed_search: bool, hypothesis_choice: str) -> ConsistencyParams | None:
-    if not on:
+def consistency_params(matcher: "HierarchicalMatcher | FlatMatcher") -> ConsistencyParams | None:
+    """The consistency step's parameters of a built-in matcher (None with ``consistency``
+    off); ``assignment_seeds = "auto"`` reads as true here, where nothing follows the matcher
+    (a :class:`hiercorr.Pipeline` has made it definite by then)."""
+    if not matcher.consistency:
         return None
-    return ConsistencyParams(max_geodesic=trust_geodesic, max_orientation=trust_orientation, seeds=seed_search,
-                             choice=hypothesis_choice)
-
-
+    return ConsistencyParams(max_geodesic=matcher.trust_geodesic, max_orientation=matcher.trust_orientation,
+                             seeds=matcher.seed_search, assignment_seeds=matcher.assignment_seeds is not False,
+                             choice=matcher.hypothesis_choice)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -135,8 +136,20 @@ class HierarchicalMatcher:
         Find the trusted pairs by spectral matching over the matcher's pairs and each
         keypoint's nearest targets by descriptor (:func:`hiercorr.consistency.consistent_seeds`);
         False trusts the matcher's pairs that agree with the others.
+    assignment_seeds : bool or "auto"
+        With ``seed_search``, search a second seed set around the optimal linear assignment of
+        the point descriptors instead of the matcher's pairs, and grow it as a third answer: one
+        that a coherent mistake of the tree (a region matched to the other side, pulling the
+        first seed set into a mix) cannot reach
+        (:attr:`hiercorr.consistency.ConsistencyParams.assignment_seeds`). False is the step
+        before the twenty-first session. "auto" (the default): a :class:`hiercorr.Pipeline`
+        turns it on when the matcher's pairs are the answer (``[refine] use = "none"``: sparse
+        errors 25-36% lower on the shared TOSCA sets) and off before a refiner, which repairs
+        the mixed answers itself and whose maps follow the pairs' fine accuracy, which the third
+        answer does not improve (docs/calibration.md, "Twenty-first session"); the matcher
+        called on its own reads it as true.
     hypothesis_choice : {"size", "margin"}
-        Which of the consistency step's grown answers (from the matcher's pairs, from the seeds)
+        Which of the consistency step's grown answers (from the matcher's pairs, from the seed sets)
         is kept: "margin" (the default) the larger sum of its pairs' margins within the two
         tolerances (an MSAC score: how many pairs and how well each fits); "size" the one with
         more pairs (the rule before the eighteenth session: higher sparse errors, the dense maps
@@ -161,6 +174,7 @@ class HierarchicalMatcher:
     trust_geodesic: float = 0.05
     trust_orientation: float = 0.3
     seed_search: bool = True
+    assignment_seeds: bool | str = "auto"
     hypothesis_choice: str = "margin"
 
     def __post_init__(self) -> None:
@@ -176,6 +190,7 @@ class HierarchicalMatcher:
                       self.normalize_descriptors, self.max_distortion, self.consistency,
                       self.trust_geodesic, self.trust_orientation)
         check_bool(self.name, "seed_search", self.seed_search)
+        check_bool_or_auto(self.name, "assignment_seeds", self.assignment_seeds)
         check_choice(self.name, "hypothesis_choice", self.hypothesis_choice, CHOICES)
 
     @property
@@ -194,9 +209,7 @@ class HierarchicalMatcher:
                             leaf_scope=self.leaf_scope, leaf_margin=self.leaf_margin,
                             orientation_weight=self.orientation_weight,
                             n_references=self.n_references,
-                            consistency=_consistency(self.consistency, self.trust_geodesic,
-                                                     self.trust_orientation, self.seed_search,
-                                                     self.hypothesis_choice))
+                            consistency=consistency_params(self))
 
     def match(self, source: "PreparedShape", target: "PreparedShape",
               solver: "IQPSolver") -> KeypointMatches:
@@ -242,6 +255,8 @@ class FlatMatcher:
         Orientation tolerance of the consistency step, as for ``hierarchical``.
     seed_search : bool
         Spectral seed search of the consistency step, as for ``hierarchical``.
+    assignment_seeds : bool
+        The second seed search of the consistency step, as for ``hierarchical``.
     hypothesis_choice : {"size", "margin"}
         How the consistency step picks its answer, as for ``hierarchical``.
     """
@@ -256,6 +271,7 @@ class FlatMatcher:
     trust_geodesic: float = 0.05
     trust_orientation: float = 0.3
     seed_search: bool = True
+    assignment_seeds: bool | str = "auto"
     hypothesis_choice: str = "margin"
 
     def __post_init__(self) -> None:
@@ -263,6 +279,7 @@ class FlatMatcher:
                       self.normalize_descriptors, self.max_distortion, self.consistency,
                       self.trust_geodesic, self.trust_orientation)
         check_bool(self.name, "seed_search", self.seed_search)
+        check_bool_or_auto(self.name, "assignment_seeds", self.assignment_seeds)
         check_choice(self.name, "hypothesis_choice", self.hypothesis_choice, CHOICES)
 
     @property
@@ -277,9 +294,7 @@ class FlatMatcher:
                          leaf_beta=self.leaf_beta, n_candidates=self.n_candidates,
                          normalize_descriptors=self.normalize_descriptors,
                          max_distortion=self.max_distortion,
-                         consistency=_consistency(self.consistency, self.trust_geodesic,
-                                                  self.trust_orientation, self.seed_search,
-                                                  self.hypothesis_choice))
+                         consistency=consistency_params(self))
         with _one_thread():
             return match_flat(source.geodesics, target.geodesics, source.point_descriptors.values,
                               target.point_descriptors.values, solver.solve, w, frames_s=_frames(source),

@@ -100,6 +100,30 @@ def test_seeds_recover_from_a_mostly_wrong_matcher(shape):
     assert np.mean(out_s == out_t) >= 0.95
 
 
+def test_assignment_seeds_reach_what_the_matcher_cannot(shape):
+    """Twenty-first session: with the seed candidates limited to the matcher's pairs
+    (``n_descriptor = 0``) a wrong matcher's seed set stays among its mistakes; the second seed
+    search, around the descriptors' own assignment, grows the right answer, which the margins
+    prefer."""
+    geo, frames, desc, *_ = shape
+    s = np.arange(K)
+    t = np.random.default_rng(3).permutation(K)  # a matcher that got (nearly) everything wrong
+    before = ConsistencyParams(max_geodesic=0.02, n_descriptor=0, assignment_seeds=False)
+    out_s, out_t, _, _ = refine_pairs(geo, geo, frames, frames, desc, desc, s, t, before)
+    assert np.mean(out_s == out_t) < 0.5
+    out_s, out_t, kept, _ = refine_pairs(geo, geo, frames, frames, desc, desc, s, t,
+                                         ConsistencyParams(max_geodesic=0.02, n_descriptor=0))
+    np.testing.assert_array_equal(out_s, out_t)
+    assert out_s.size == K
+    assert set(out_s[kept].tolist()) == set(np.flatnonzero(s == t).tolist())  # the matcher's right pairs first
+    without_seeds = ConsistencyParams(max_geodesic=0.02, n_descriptor=0, seeds=False)  # nothing to search around
+    a = refine_pairs(geo, geo, frames, frames, desc, desc, s, t, without_seeds)
+    b = refine_pairs(geo, geo, frames, frames, desc, desc, s, t,
+                     ConsistencyParams(max_geodesic=0.02, n_descriptor=0, seeds=False, assignment_seeds=False))
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+
+
 def test_seed_set_prefers_the_orientation_keeping_answer(shape):
     geo, frames, *_ = shape
     s = np.arange(K)

@@ -392,11 +392,32 @@ def test_matcher_plugins_are_registered_and_match(name):
     ("flat", {"seed_search": 2}, "seed_search"),
     ("hierarchical", {"hypothesis_choice": "best"}, "hypothesis_choice"),
     ("flat", {"hypothesis_choice": None}, "hypothesis_choice"),
+    ("hierarchical", {"assignment_seeds": "yes"}, "assignment_seeds"),
+    ("flat", {"assignment_seeds": 1}, "assignment_seeds"),
 ])
 def test_matcher_parameters_are_validated(name, params, key):
     reg = _registry()
     with pytest.raises(ConfigError, match=key):
         reg.create("matcher", name, params)
+
+
+@pytest.mark.parametrize("name", ["hierarchical", "flat"])
+def test_assignment_seeds_auto_follows_the_refiner(name):
+    """Twenty-first session: "auto" is on where the matcher's pairs are the answer (no refiner, or
+    the matcher on its own) and off before a refiner; true and false are kept as given."""
+    from hiercorr.pipeline import Pipeline
+    from hiercorr.plugins.matchers import consistency_params
+    alone = _registry().create("matcher", name, {})
+    assert alone.assignment_seeds == "auto" and consistency_params(alone).assignment_seeds is True
+
+    def seeds(config):
+        matcher = Pipeline({"matching": {"use": name, **config.pop("matching", {})}, **config}).plugin("matching")
+        return matcher.assignment_seeds
+
+    assert seeds({"refine": "none"}) is True
+    assert seeds({}) is False  # the default refiner follows
+    assert seeds({"matching": {"assignment_seeds": True}}) is True
+    assert seeds({"refine": "none", "matching": {"assignment_seeds": False}}) is False
 
 
 # -- issue 11: orientation terms ---------------------------------------------------------------

@@ -145,6 +145,12 @@ class ConsistencyParams:
     seeds : bool
         Look for the seed set by spectral matching (False: trust the matcher's pairs that
         agree with the consensus of the others).
+    assignment_seeds : bool
+        With ``seeds``, run the spectral search a second time with the optimal linear
+        assignment of the point descriptors in the place of the matcher's pairs (prior 1), and
+        grow that seed set as a third hypothesis: a seed set that a matcher's coherent mistake
+        (a region matched to the other side) cannot pull towards itself. False is the step
+        before the twenty-first session (docs/calibration.md, "Twenty-first session").
     quantile : float
         Quantile of a pair's distortions against the others that is compared with the
         tolerances (0.5, the median; higher is stricter against blocks of wrong pairs).
@@ -175,6 +181,7 @@ class ConsistencyParams:
     rounds: int = 2
     n_descriptor: int = 3
     seeds: bool = True
+    assignment_seeds: bool = True
     quantile: float = 0.5
     choice: str = "margin"
 
@@ -506,11 +513,12 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
                  ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]]:
     """Drop the pairs that disagree with the consensus, re-match the rest, cover the shape.
 
-    Two hypotheses are grown (trusted pairs, then re-matching): from the matcher's own pairs
-    and (``params.seeds``) from the spectral seed set; a hypothesis whose trusted pairs are a
-    mirror image as a whole (mean ``T_s T_t`` over their triples < 0) is refused, and of the
-    others the one ``params.choice`` prefers is returned: by default the one that ends with
-    more pairs (of two as large, the one with the lower mean distortion).
+    Up to three hypotheses are grown (trusted pairs, then re-matching): from the matcher's own
+    pairs, (``params.seeds``) from the spectral seed set around them and
+    (``params.assignment_seeds``) from the one around the descriptors' optimal linear
+    assignment; a hypothesis whose trusted pairs are a mirror image as a whole (mean ``T_s T_t``
+    over their triples < 0) is refused, and of the others the one ``params.choice`` prefers is
+    returned: by default the one with the larger sum of margins (:func:`_choose`).
 
     Parameters
     ----------
@@ -549,10 +557,15 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
                           f"({gs.shape[0]}, {gt.shape[0]}), got {ds.shape} and {dt.shape}")
     dd = _descriptor_distances(ds, dt, scale)  # every descriptor distance, once
     hypotheses = [(s, t)]  # the matcher's own pairs ...
-    if params.seeds:  # ... and the seed set of the spectral search
-        cand_s, cand_t, prior = _candidates(dd, s, t, params.n_descriptor)
-        hypotheses.append(consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior,
-                                           params.max_geodesic, params.max_orientation, triples=tab))
+    if params.seeds:  # ... the seed set of the spectral search around them ...
+        priors = [(s, t)]
+        if params.assignment_seeds and dd.size:  # ... and around the descriptors' own assignment
+            rows, cols = linear_sum_assignment(dd)
+            priors.append((rows.astype(np.int64), cols.astype(np.int64)))
+        for prior_s, prior_t in priors:
+            cand_s, cand_t, prior = _candidates(dd, prior_s, prior_t, params.n_descriptor)
+            hypotheses.append(consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior,
+                                               params.max_geodesic, params.max_orientation, triples=tab))
     outs = [out for out in (_grow(gs, gt, frames_s, frames_t, dd, s, t, seed_s, seed_t, params, tab)
                             for seed_s, seed_t in hypotheses) if out is not None]
     if not outs:  # too few pairs to form a consensus: leave the matcher's answer alone

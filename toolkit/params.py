@@ -86,6 +86,13 @@ def check_bool(owner: str, name: str, value: Any) -> bool:
     return value
 
 
+def check_bool_or_auto(owner: str, name: str, value: Any) -> bool | str:
+    """Return ``value`` if it is a bool or the string ``"auto"``, else raise :class:`ConfigError`."""
+    if not (isinstance(value, bool) or value == "auto"):
+        raise ConfigError(f"The {name!r} parameter of {owner} must be true, false or \"auto\". Got {value!r} instead.")
+    return value
+
+
 def check_str(owner: str, name: str, value: Any) -> str:
     """Return ``value`` if it is a str, else raise :class:`ConfigError`."""
     if not isinstance(value, str):

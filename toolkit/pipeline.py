@@ -105,6 +105,7 @@ class Pipeline:
         self.prepare_digest = config_digest(self.config)
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
         self._plugins = {stage: self._make(stage) for stage in PLUGIN_STAGES}
+        self._plugins["matching"] = self._for_refiner(self._plugins["matching"])
         self._partial_refiner = self._make_partial_refiner()
         self._glued_refiner = self._make_glued_refiner()
         self._part_matcher = self._make_part_matcher()
@@ -117,6 +118,15 @@ class Pipeline:
     def _make(self, stage: str) -> Any:
         name, params = stage_params(self.config, stage)
         return self.registry.create(PLUGIN_STAGES[stage], name, params)
+
+    def _for_refiner(self, matcher: Any) -> Any:
+        """A matcher's ``assignment_seeds = "auto"`` made definite: true when its pairs are the
+        answer (``[refine] use = "none"``), false before a refiner (docs/calibration.md,
+        "Twenty-first session"); any other matcher as it is."""
+        if getattr(matcher, "assignment_seeds", None) == "auto" and dataclasses.is_dataclass(matcher) \
+                and not isinstance(matcher, type):
+            return dataclasses.replace(matcher, assignment_seeds=self.config["refine"]["use"] == "none")
+        return matcher
 
     def _make_partial_refiner(self) -> Any:
         """Issue 15: the refiner that replaces the default ``fmap`` in partial mode (or None)."""
@@ -149,7 +159,7 @@ class Pipeline:
         name = part["part_matcher"]
         if part["enabled"] is False or not name or name == self.config["matching"]["use"]:
             return None
-        return self.registry.create(PLUGIN_STAGES["matching"], name, {})
+        return self._for_refiner(self.registry.create(PLUGIN_STAGES["matching"], name, {}))
 
     def plugin(self, stage: str) -> Any:
         """The plugin instance that runs ``stage`` (e.g. ``"keypoints"``)."""
