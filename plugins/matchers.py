@@ -146,7 +146,8 @@ class HierarchicalMatcher:
         turns it on when the matcher's pairs are the answer (``[refine] use = "none"``: sparse
         errors 25-36% lower on the shared TOSCA sets) and off before a refiner, which repairs
         the mixed answers itself and whose maps follow the pairs' fine accuracy, which the third
-        answer does not improve (docs/calibration.md, "Twenty-first session"); the matcher
+        answer does not improve, and off for a part in partial mode, where it turned one
+        generated part grossly wrong (docs/calibration.md, "Twenty-first session"); the matcher
         called on its own reads it as true.
     hypothesis_choice : {"size", "margin"}
         Which of the consistency step's grown answers (from the matcher's pairs, from the seed sets)
@@ -255,7 +256,7 @@ class FlatMatcher:
         Orientation tolerance of the consistency step, as for ``hierarchical``.
     seed_search : bool
         Spectral seed search of the consistency step, as for ``hierarchical``.
-    assignment_seeds : bool
+    assignment_seeds : bool or "auto"
         The second seed search of the consistency step, as for ``hierarchical``.
     hypothesis_choice : {"size", "margin"}
         How the consistency step picks its answer, as for ``hierarchical``.

@@ -4,7 +4,9 @@ rewritten step to, bit for bit, and that ``benchmarks/bench_matching.py --consis
 the rewritten step against. Not part of the library: do not import it from ``hiercorr``.
 One change since: its triple table is made exactly antisymmetric from main's entries at
 ``x < y < z`` (:func:`hiercorr.orientation.symmetric_mean`), as the library's has been since the
-eighth session (the step reads a triple's value from one ordering of it)."""
+eighth session (the step reads a triple's value from one ordering of it); and the twenty-first
+session's third hypothesis, a seed set searched around the descriptors' optimal linear assignment
+(``ConsistencyParams.assignment_seeds``), written here the plain way."""
 
 from __future__ import annotations
 
@@ -200,6 +202,13 @@ def refine_pairs(geo_s: ArrayLike, geo_t: ArrayLike, frames_s: Frames | None, fr
         cand_s, cand_t, prior = _candidates(ds, dt, s, t, params.n_descriptor, scale)
         hypotheses.append(consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior,
                                            params.max_geodesic, params.max_orientation, triples=tab))
+        if params.assignment_seeds and ds.shape[0] and dt.shape[0]:  # ... and the one around the assignment
+            d = np.linalg.norm(ds[:, None, :] - dt[None, :, :], axis=2) / float(scale)
+            rows, cols = linear_sum_assignment(d)
+            cand_s, cand_t, prior = _candidates(ds, dt, rows.astype(np.int64), cols.astype(np.int64),
+                                                params.n_descriptor, scale)
+            hypotheses.append(consistent_seeds(gs, gt, frames_s, frames_t, cand_s, cand_t, prior,
+                                               params.max_geodesic, params.max_orientation, triples=tab))
     outs = [out for out in (_grow(gs, gt, frames_s, frames_t, ds, dt, s, t, seed_s, seed_t, params, scale, tab)
                             for seed_s, seed_t in hypotheses) if out is not None]
     if not outs:  # too few pairs to form a consensus: leave the matcher's answer alone

@@ -418,6 +418,13 @@ def test_assignment_seeds_auto_follows_the_refiner(name):
     assert seeds({}) is False  # the default refiner follows
     assert seeds({"matching": {"assignment_seeds": True}}) is True
     assert seeds({"refine": "none", "matching": {"assignment_seeds": False}}) is False
+    # a part in partial mode: off under "auto" (the generated parts, docs/calibration.md), whichever
+    # matcher [partial] part_matcher names, the configured one included
+    for part_matcher in ("flat", "hierarchical"):
+        pipe = Pipeline({"matching": {"use": name}, "refine": "none", "partial": {"part_matcher": part_matcher}})
+        assert pipe._part_matcher.name == part_matcher and pipe._part_matcher.assignment_seeds is False
+    pipe = Pipeline({"matching": {"use": name, "assignment_seeds": True}, "partial": {"part_matcher": name}})
+    assert pipe._part_matcher.assignment_seeds is True  # an explicit value is kept
 
 
 # -- issue 11: orientation terms ---------------------------------------------------------------

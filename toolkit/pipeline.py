@@ -119,13 +119,15 @@ class Pipeline:
         name, params = stage_params(self.config, stage)
         return self.registry.create(PLUGIN_STAGES[stage], name, params)
 
-    def _for_refiner(self, matcher: Any) -> Any:
+    def _for_refiner(self, matcher: Any, *, part: bool = False) -> Any:
         """A matcher's ``assignment_seeds = "auto"`` made definite: true when its pairs are the
-        answer (``[refine] use = "none"``), false before a refiner (docs/calibration.md,
-        "Twenty-first session"); any other matcher as it is."""
+        answer (``[refine] use = "none"``) of a whole shape, false before a refiner and for a
+        part in partial mode (``part``; docs/calibration.md, "Twenty-first session"); any other
+        matcher as it is."""
         if getattr(matcher, "assignment_seeds", None) == "auto" and dataclasses.is_dataclass(matcher) \
                 and not isinstance(matcher, type):
-            return dataclasses.replace(matcher, assignment_seeds=self.config["refine"]["use"] == "none")
+            on = self.config["refine"]["use"] == "none" and not part
+            return dataclasses.replace(matcher, assignment_seeds=on)
         return matcher
 
     def _make_partial_refiner(self) -> Any:
@@ -154,12 +156,15 @@ class Pipeline:
 
     def _make_part_matcher(self) -> Any:
         """The matcher of a part in partial mode (``[partial] part_matcher``), or None (the
-        ``[matching]`` plugin): the configured one when it is the one named."""
+        ``[matching]`` plugin): the configured one, with its parameters, when it is the one
+        named; its ``assignment_seeds = "auto"`` is off either way."""
         part = self.config["partial"]
         name = part["part_matcher"]
-        if part["enabled"] is False or not name or name == self.config["matching"]["use"]:
+        if part["enabled"] is False or not name:
             return None
-        return self._for_refiner(self.registry.create(PLUGIN_STAGES["matching"], name, {}))
+        if name == self.config["matching"]["use"]:
+            return self._for_refiner(self._make("matching"), part=True)
+        return self._for_refiner(self.registry.create(PLUGIN_STAGES["matching"], name, {}), part=True)
 
     def plugin(self, stage: str) -> Any:
         """The plugin instance that runs ``stage`` (e.g. ``"keypoints"``)."""
