@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
-from .params import check_bool, check_float, check_int
+from .params import check_bool, check_bool_or_auto, check_float, check_int
 from .partial import PARTIAL_DEFAULTS
 from .preprocess import AREA_SMOOTHING
 from .registry import Registry
@@ -162,9 +162,7 @@ def _check_core(section: str, values: Mapping[str, Any]) -> dict[str, Any]:
         check_float(owner, "leaf_area", out["leaf_area"], low=0.0, high=1.0, closed="neither")
         check_int(owner, "max_depth", out["max_depth"], low=1)
     elif section == "partial":
-        if not (isinstance(out["enabled"], bool) or out["enabled"] == "auto"):
-            raise ConfigError(f"The 'enabled' parameter of {owner} must be true, false or \"auto\". "
-                              f"Got {out['enabled']!r} instead.")
+        check_bool_or_auto(owner, "enabled", out["enabled"])
         check_float(owner, "auto_area_ratio", out["auto_area_ratio"], low=0.0, high=1.0, closed="right")
         check_float(owner, "auto_cut_ratio", out["auto_cut_ratio"], low=0.0, high=1.0, closed="right")
         check_float(owner, "auto_rim_share", out["auto_rim_share"], low=0.0, high=1.0)
